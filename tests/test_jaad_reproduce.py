@@ -13,7 +13,7 @@ from pystanfldcrf.evaluation import WINDOWS
 
 
 @pytest.mark.compiler
-def test_quick_reproduction_end_to_end(tmp_path, capsys):
+def test_quick_reproduction_end_to_end(tmp_path, capsys, monkeypatch):
     root = write_jaad(tmp_path / "JAAD", n_videos=9, seed=2)
     out = tmp_path / "report"
     rc = main(["reproduce", "jaad", "--quick", "--data", str(root), "--out", str(out),
@@ -41,6 +41,36 @@ def test_quick_reproduction_end_to_end(tmp_path, capsys):
     for png in ("accuracy_vs_time.png", "stopping_probability_vs_time.png",
                 "sequences_FLDCRF-mtn.png"):
         assert (out / png).stat().st_size > 10_000
+
+    # --resume rebuilds the same report from the per-system records without fitting
+    from pystanfldcrf.datasets import jaad_report
+
+    def no_fit(*args, **kwargs):
+        raise AssertionError("--resume refitted a system that has a matching record")
+
+    monkeypatch.setattr(jaad_report, "run_system", no_fit)
+    (out / "results.json").unlink()
+    rc = main(["reproduce", "jaad", "--quick", "--data", str(root), "--out", str(out),
+               "--systems", "mtn,mtn+veh", "--cache-dir", str(tmp_path / "cache"), "--resume"])
+    assert rc == 0
+    assert capsys.readouterr().out.count("reused") == 2
+    again = json.loads((out / "results.json").read_text())
+    for name, entry in doc["systems"].items():
+        assert again["systems"][name]["windows"] == entry["windows"]
+        assert again["systems"][name]["folds"] == entry["folds"]
+    # another seed is another protocol: the record does not match, so it refits
+    with pytest.raises(AssertionError, match="refitted"):
+        main(["reproduce", "jaad", "--quick", "--data", str(root), "--out", str(out),
+              "--systems", "mtn", "--cache-dir", str(tmp_path / "cache"), "--resume",
+              "--seed", "1"])
+    # a damaged record is named, not silently refitted over
+    record = out / "systems" / "FLDCRF-mtn.json"
+    record.write_text("{not json")
+    capsys.readouterr()
+    rc = main(["reproduce", "jaad", "--quick", "--data", str(root), "--out", str(out),
+               "--systems", "mtn", "--cache-dir", str(tmp_path / "cache"), "--resume"])
+    assert rc == 1
+    assert "FLDCRF-mtn.json" in capsys.readouterr().err
 
 
 def test_reproduce_reports_a_missing_folder(tmp_path, capsys):

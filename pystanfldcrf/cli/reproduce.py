@@ -12,6 +12,7 @@ EPILOG = """examples:
   pystanfldcrf reproduce jaad --quick --out /tmp/jq    # CI-sized run of every stage
   pystanfldcrf reproduce jaad --sequences all --out reports/jaad/all --jobs 2
   pystanfldcrf reproduce jaad --models fldcrf,lstm --systems mtn,mtn+veh
+  pystanfldcrf reproduce jaad --models fldcrf,lstm --jobs 2 --resume   # finish a report
 """
 
 
@@ -42,6 +43,9 @@ def register(subparsers) -> None:
                         "fldcrf, mtn,mtn+veh for lstm)")
     j.add_argument("--seed", type=int, default=0, help="seed of draws, folds and fits")
     j.add_argument("--cache-dir", default=None, help="cache of the parsed annotations")
+    j.add_argument("--resume", action="store_true",
+                   help="reuse the systems already run into OUT/systems/ with the same "
+                        "sequences, protocol and version (a long run in pieces)")
     j.set_defaults(func=run_jaad)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
@@ -50,6 +54,7 @@ def run_jaad(args) -> int:
     from tqdm import tqdm
 
     from ..datasets import jaad_report as jr
+    from ..datasets import jaad_runs as jr_runs
 
     if args.jobs < 1:
         print("error: --jobs must be at least 1", file=sys.stderr)
@@ -77,25 +82,44 @@ def run_jaad(args) -> int:
     for t in prep.counts:
         print(f"{t:10s} {prep.candidates[t]:10d} {prep.eligible[t]:9d} {prep.counts[t]:5d}")
     results, scored = {}, {}
+    readme = None
     for model in models:
         for fs in systems[model]:
             name = jr.system_name(model, fs)
-
-            def bar(total, _name=name):
-                return tqdm(total=total, desc=_name, unit="fit", dynamic_ncols=True)
-
             try:
-                res, cols = jr.run_system(prep, model, fs, jobs=args.jobs, seed=args.seed,
-                                          progress=bar)
+                key = jr.system_fingerprint(prep, model, fs, args.seed)
+                cached = jr_runs.load_record(out, name, key) if args.resume else None
             except ImportError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 1
-            results[name] = jr.system_result_entry(res, cols)
-            scored[name] = res.scored
+            except ValueError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 1
+            if cached is not None:
+                results[name], scored[name], run = cached
+                print(f"{name}: reused {jr_runs.record_path(out, name)} (run "
+                      f"{run.get('date_utc', '?')} UTC, {results[name]['wall_seconds'] / 60:.1f}"
+                      " min)")
+            else:
+                def bar(total, _name=name):
+                    return tqdm(total=total, desc=_name, unit="fit", dynamic_ncols=True)
+
+                try:
+                    res, cols = jr.run_system(prep, model, fs, jobs=args.jobs, seed=args.seed,
+                                              progress=bar)
+                except ImportError as exc:
+                    print(f"error: {exc}", file=sys.stderr)
+                    return 1
+                results[name] = jr.system_result_entry(res, cols)
+                scored[name] = res.scored
+                run = {"command": command, "jobs": args.jobs,
+                       "date_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())}
+                jr_runs.save_record(out, name, key, results[name], scored[name], run)
+            results[name]["run"] = run
             w = results[name]["windows"]
             print(f"{name}: overall {w['overall']['2-0']:.1f} % (2-0 s), "
                   f"{results[name]['frame_accuracy']:.1f} % all frames, "
-                  f"{res.wall_seconds / 60:.1f} min")
+                  f"{results[name]['wall_seconds'] / 60:.1f} min")
             # the report is rewritten after every system, so a long run keeps what it has
             wall = time.perf_counter() - t0
             protocol = jr.protocol_description(prep, models, systems, args.seed, args.jobs,
