@@ -476,16 +476,18 @@ PAPER_LSTM_GRID: list[dict[str, int]] = [
 ]
 #: The reduced grid run here (``settings(quick=False)``): the paper's grid costs about
 #: 15 h of CPU time for LSTM-(mtn) and LSTM-(mtn+veh) in the 5 x 4 nested CV on this
-#: 2-core machine (reports/lstm-timing.md). This keeps three sizes of the paper's grid
-#: (5, 20, 50; the larger ones cost 2-10x more per epoch) and 200 epochs instead of 1000,
-#: with a checkpoint every 25 epochs instead of 100. On one JAAD split
-#: (reports/lstm-checkpoints.md) the training loss keeps falling to epoch 400 while the
-#: held-out mt is highest at epoch 50 for 20 and 50 units and within 0.02 of its best there
-#: for 5 units: the LSTM overfits early, so the later epochs of the paper's schedule
-#: mostly add cost, and the denser checkpoints (one prediction pass each) keep the early
-#: epochs selectable.
+#: 2-core machine (reports/lstm-timing.md). This keeps the three smallest useful sizes of
+#: the paper's grid (2, 5, 20; the larger ones cost 2-10x more per epoch) and 200 epochs
+#: instead of 1000, with a checkpoint every 10 epochs instead of 100. Why the small end:
+#: on one JAAD split (reports/lstm-checkpoints.md) the training loss keeps falling to
+#: epoch 400 while the held-out mt is highest at epoch 50 for 20 and 50 units, and a full
+#: LSTM-(mtn+veh) nested CV over hidden 5/20/50 with checkpoints every 25 epochs chose 5
+#: units in all 5 outer folds and epoch 25 in 4 of them - the smallest size and earliest
+#: checkpoint of that grid. The LSTM overfits early, so the later epochs and larger sizes
+#: of the paper's schedule mostly add cost, and the denser checkpoints (one prediction
+#: pass each) keep the early epochs selectable.
 LSTM_GRID: list[dict[str, int]] = [
-    {"hidden_size": h, "epochs": 200, "eval_every": 25} for h in (5, 20, 50)
+    {"hidden_size": h, "epochs": 200, "eval_every": 10} for h in (2, 5, 20)
 ]
 #: The grid of --quick runs (CI): every stage runs, nothing is meant to be accurate.
 LSTM_QUICK_GRID: list[dict[str, int]] = [
