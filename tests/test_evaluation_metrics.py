@@ -9,6 +9,8 @@ from pystanfldcrf.evaluation import (
     ScoredSequences,
     aligned_table,
     appropriate_class,
+    balanced_accuracy,
+    constant_predictor,
     curves,
     mt_components,
     window_table,
@@ -99,3 +101,24 @@ def test_bad_input_is_named():
         ScoredSequences([np.zeros((3, 3))], [0, 1], ["crossing"], [0])
     with pytest.raises(ValueError, match="types\\[0\\]"):
         ScoredSequences([np.zeros((3, 2))], [0, 1], ["jogging"], [0])
+
+
+def test_constant_predictor_scores_the_class_share():
+    # 2 crossing sequences of 4 frames, 1 stopping of 4 frames; events at frame 3
+    sc = ScoredSequences([_p([0.2] * 4), _p([0.7] * 4), _p([0.4] * 4)], [0, 1],
+                         ["crossing", "crossing", "stopping"], [3, 3, 3])
+    always = aligned_table(constant_predictor(sc, CROSSING))
+    # crossing frames right, stopping frames wrong: 8 of 12
+    assert always["correct"].mean() == pytest.approx(8 / 12)
+    never = aligned_table(constant_predictor(sc, NOT_CROSSING))
+    assert never["correct"].mean() == pytest.approx(4 / 12)
+    assert np.allclose(never["p_stop"], 1.0)
+    with pytest.raises(ValueError, match="label 7"):
+        constant_predictor(sc, 7)
+
+
+def test_balanced_accuracy_weights_types_equally():
+    per_type = {"crossing": {"2-0": 90.0}, "stopping": {"2-0": 10.0},
+                "starting": {"2-0": None}}
+    assert balanced_accuracy(per_type, "2-0") == pytest.approx(50.0)
+    assert balanced_accuracy({"crossing": {"2-0": None}}, "2-0") is None

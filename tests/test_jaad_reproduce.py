@@ -38,8 +38,14 @@ def test_quick_reproduction_end_to_end(tmp_path, capsys, monkeypatch):
     assert doc["systems"]["FLDCRF-mtn"]["windows"]["overall"]["0-(-1)"] > 75.0
     text = (out / "README.md").read_text()
     assert "QUICK" in text and "not available" in text
+    assert "*always crossing (reference)*" in text and "## Training and inference time" in text
+    # the constant predictor's overall accuracy is the crossing+starting share of the frames
+    ref = doc["references"]["always crossing"]
+    assert 0 < ref["frame_accuracy"] < 100
+    assert ref["windows_per_type"]["crossing"]["2-0"] == 100.0
+    assert ref["windows_per_type"]["stopping"]["2-0"] == 0.0
     for png in ("accuracy_vs_time.png", "stopping_probability_vs_time.png",
-                "sequences_FLDCRF-mtn.png"):
+                "sequences_FLDCRF-mtn.png", "runtime.png"):
         assert (out / png).stat().st_size > 10_000
 
     # --resume rebuilds the same report from the per-system records without fitting

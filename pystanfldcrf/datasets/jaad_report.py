@@ -20,10 +20,22 @@ import numpy as np
 
 from ..evaluation import plots
 from ..evaluation.families import get_family
-from ..evaluation.labels import SEQUENCE_TYPES
-from ..evaluation.metrics import MT_WINDOW, WINDOWS, aligned_table
+from ..evaluation.labels import CROSSING, NOT_CROSSING, SEQUENCE_TYPES
+from ..evaluation.metrics import (
+    MT_WINDOW,
+    WINDOWS,
+    aligned_table,
+    balanced_accuracy,
+    constant_predictor,
+)
 from ..evaluation.protocol import NestedCVResult, run_nested_cv
-from ..evaluation.results import file_mode, system_entry, system_name, write_results
+from ..evaluation.results import (
+    file_mode,
+    scored_entry,
+    system_entry,
+    system_name,
+    write_results,
+)
 from ..machine import machine_description
 from . import jaad_sequences as rules
 from .jaad import load_jaad
@@ -132,7 +144,18 @@ def _pct(v) -> str:
     return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.1f}"
 
 
-def _window_rows(systems: dict, group: str) -> list[str]:
+#: constant predictors shown beside the systems (name -> label they always predict)
+REFERENCES: dict[str, int] = {"always crossing": CROSSING, "always not-crossing": NOT_CROSSING}
+
+
+def reference_entries(scored) -> dict[str, dict]:
+    """Window tables of the constant predictors of :data:`REFERENCES` on the same
+    sequences (any system's ScoredSequences: only types, events and lengths are used)."""
+    return {name: scored_entry(constant_predictor(scored, label))
+            for name, label in REFERENCES.items()}
+
+
+def _window_rows(systems: dict, group: str, references: dict | None = None) -> list[str]:
     head = "| system | " + " | ".join(f"{w} s" for w in WINDOWS) + " |"
     rows = [head, "|" + "---|" * (len(WINDOWS) + 1)]
     for name, entry in systems.items():
@@ -141,6 +164,27 @@ def _window_rows(systems: dict, group: str) -> list[str]:
         paper = (PAPER_NUMBERS.get(name) or {}).get(group)
         rows.append(f"| {name} (paper) | " + " | ".join(
             _pct(paper.get(k)) if paper else "n/a" for k in WINDOWS) + " |")
+    for name, entry in (references or {}).items():
+        w = entry["windows"].get(group, {})
+        rows.append(f"| *{name} (reference)* | " + " | ".join(_pct(w.get(k)) for k in WINDOWS)
+                    + " |")
+    return rows
+
+
+def _runtime_rows(systems: dict) -> list[str]:
+    """The training / inference time comparison (FLDCRF vs other families)."""
+    rows = ["| system | train s per outer fold (refit, mean) | inner fits: total train s | "
+            "inference us/frame | train time vs FLDCRF, same features |",
+            "|---|---|---|---|---|"]
+    for name, e in systems.items():
+        fs = name.split("-", 1)[1]
+        ref = systems.get(f"FLDCRF-{fs}")
+        ratio = (f"{e['train_seconds'] / ref['train_seconds']:.1f}x"
+                 if ref and not name.startswith("FLDCRF") and ref["train_seconds"] > 0
+                 else "-")
+        total = sum(t["total"] for t in e.get("inner_train_seconds", {}).values())
+        rows.append(f"| {name} | {e['train_seconds']:.1f} | {total:.0f} | "
+                    f"{e['infer_us_per_frame']:.1f} | {ratio} |")
     return rows
 
 
@@ -159,10 +203,13 @@ def write_report(out: str | os.PathLike, prep: PreparedSequences, protocol: dict
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     protocol = dict(protocol, wall_seconds=wall_seconds)
-    write_results(out / "results.json", protocol, prep.counts, systems)
+    references = reference_entries(next(iter(scored.values()))) if scored else {}
+    write_results(out / "results.json", protocol, prep.counts, systems, references)
     curves = {n: e["curves"] for n, e in systems.items()}
     plots.plot_accuracy(curves, out / "accuracy_vs_time.png")
     plots.plot_probability(curves, out / "stopping_probability_vs_time.png")
+    plots.plot_runtime({n: (e["train_seconds"], e["infer_us_per_frame"])
+                        for n, e in systems.items()}, out / "runtime.png")
     seq_figs = []
     for name, sc in scored.items():
         fname = f"sequences_{name.replace('+', '_')}.png"
@@ -171,11 +218,11 @@ def write_report(out: str | os.PathLike, prep: PreparedSequences, protocol: dict
         seq_figs.append((name, fname))
     failed = {name: plots.failed_sequences(aligned_table(sc)) for name, sc in scored.items()}
     _write_text(out / "README.md", _markdown(prep, protocol, systems, seq_figs, failed,
-                                             wall_seconds))
+                                             wall_seconds, references))
     return out / "README.md"
 
 
-def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds) -> str:
+def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds, references) -> str:
     q = prep.quick
     lines = [f"# JAAD reproduction{' (QUICK run: reduced grid, folds and sequences)' if q else ''}",
              ""]
@@ -240,18 +287,29 @@ def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds) -> str:
               "Window `a-b` = frames from a s to b s before the event, both ends included "
               "(e.g. `0-(-1)` = the event frame and the 15 frames after it); window "
               "accuracy = correct frames / frames, pooled over the sequences of the group.",
+              "",
+              "How to read the tables: each window table pools two types whose "
+              "appropriate classes differ, and the pooled accuracies reward the majority "
+              "class. The *reference* rows are constant predictors on the same sequences "
+              "(always crossing / always not-crossing): a system is informative only where "
+              "it beats both. *Balanced* (Overall table) is the mean of the four per-type "
+              "accuracies, on which both constant predictors score 50 %.",
               "", "## Standing & starting", ""]
-    lines += _window_rows(systems, "stand_start")
+    lines += _window_rows(systems, "stand_start", references)
     lines += ["", "## Crossing & stopping", ""]
-    lines += _window_rows(systems, "cross_stop")
+    lines += _window_rows(systems, "cross_stop", references)
     lines += ["", "## Overall", "",
               "| system | all frames | " + " | ".join(f"{w} s" for w in WINDOWS)
-              + " | mt (outer test) |", "|" + "---|" * (len(WINDOWS) + 3)]
-    for name, e in systems.items():
+              + " | balanced 2-0 s | balanced 0-(-1) s | mt (outer test) |",
+              "|" + "---|" * (len(WINDOWS) + 5)]
+    for name, e in list(systems.items()) + [(f"*{n} (reference)*", r)
+                                            for n, r in references.items()]:
         w = e["windows"]["overall"]
         lines.append(f"| {name} | {_pct(e['frame_accuracy'])} | "
                      + " | ".join(_pct(w.get(k)) for k in WINDOWS)
-                     + f" | {e['mt']['mt']:.3f} |")
+                     + f" | {_pct(balanced_accuracy(e['windows_per_type'], '2-0'))} | "
+                     f"{_pct(balanced_accuracy(e['windows_per_type'], '0-(-1)'))} | "
+                     f"{e['mt']['mt']:.3f} |")
     lines += ["", "Per type:", "", "| system | type | " + " | ".join(WINDOWS) + " |",
               "|" + "---|" * (len(WINDOWS) + 2)]
     for name, e in systems.items():
@@ -286,6 +344,10 @@ def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds) -> str:
         lines.append(f"| {name} | {e['n_fits']} | {e['wall_seconds'] / 60:.1f} | "
                      f"{e['train_seconds']:.1f} | {e['infer_us_per_frame']:.1f} | "
                      f"{run.get('date_utc', 'n/a')} | `{run.get('command', 'n/a')}` |")
+    lines += ["", "## Training and inference time", "",
+              "The paper's runtime comparison, from the same runs (wall times of one "
+              "process of one thread; the inner fits of a system ran --jobs at a time):", "",
+              *_runtime_rows(systems), "", "![runtime](runtime.png)", ""]
     lines += ["", "Where the time goes (training time of the inner fits, per setting):", "",
               "| system | setting | inner fits | mean train s | total train s |",
               "|---|---|---|---|---|"]

@@ -228,3 +228,29 @@ def evaluate(scored: ScoredSequences) -> dict:
         "mt": mt_components(table),
         "curves": curves(table),
     }
+
+
+def constant_predictor(scored: ScoredSequences, label: int) -> ScoredSequences:
+    """The same sequences predicted by a constant classifier that always says ``label``
+    (probability 1): the reference a window table should be read against, since the
+    pooled accuracies reward the majority class (e.g. crossing + starting in JAAD)."""
+    classes = [int(c) for c in scored.classes]
+    if label not in classes:
+        raise ValueError(f"label {label} is not one of the classes {classes}")
+    col = classes.index(label)
+    proba = []
+    for p in scored.proba:
+        q = np.zeros(np.shape(p))
+        q[:, col] = 1.0
+        proba.append(q)
+    return ScoredSequences(proba, classes, list(scored.types), list(scored.events),
+                           list(scored.ids), scored.fps)
+
+
+def balanced_accuracy(windows_per_type: dict[str, dict[str, float | None]], window: str
+                      ) -> float | None:
+    """Mean over the sequence types of their accuracy in ``window`` (types without frames in
+    it are left out): every type counts the same, whatever its number of frames."""
+    vals = [w.get(window) for w in windows_per_type.values()]
+    vals = [v for v in vals if v is not None]
+    return float(np.mean(vals)) if vals else None

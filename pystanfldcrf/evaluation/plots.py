@@ -145,3 +145,24 @@ def plot_sequences(table: pd.DataFrame, path, title: str,
     for ax in axes[len(types):]:
         ax.set_visible(False)
     return _save(fig, path)
+
+
+def plot_runtime(systems: dict[str, tuple[float, float]], path) -> Path:
+    """Training seconds per outer fold and inference microseconds per frame, one bar per
+    system (log scales): the paper's runtime comparison. systems: {name: (train_s,
+    infer_us)}."""
+    names = list(systems)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 0.5 * len(names) + 2.0), layout="constrained")
+    for ax, idx, label in ((axes[0], 0, "training time per outer fold (s)"),
+                           (axes[1], 1, "inference time per frame (us)")):
+        vals = [systems[n][idx] for n in names]
+        colors = ["tab:blue" if n.startswith("FLDCRF") else "tab:orange" for n in names]
+        ax.barh(names, vals, color=colors)
+        ax.set_xscale("log")
+        ax.invert_yaxis()
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3, axis="x")
+        for y, v in enumerate(vals):
+            ax.text(v, y, f" {v:.3g}", va="center", fontsize=8)
+    fig.suptitle("Training and inference time (outer-fold refits)")
+    return _save(fig, path)

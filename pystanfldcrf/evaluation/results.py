@@ -90,9 +90,14 @@ def system_entry(result: NestedCVResult, groups: dict[str, Sequence[str]] | None
     return entry
 
 
-def results_payload(protocol: dict, counts: dict[str, int], systems: dict[str, dict]) -> dict:
-    """Assemble the results.json document."""
-    return {"protocol": protocol, "counts": dict(counts), "systems": systems}
+def results_payload(protocol: dict, counts: dict[str, int], systems: dict[str, dict],
+                    references: dict[str, dict] | None = None) -> dict:
+    """Assemble the results.json document (``references``: optional constant-predictor
+    entries, kept apart from the systems)."""
+    doc = {"protocol": protocol, "counts": dict(counts), "systems": systems}
+    if references:
+        doc["references"] = references
+    return doc
 
 
 def _clean(obj):
@@ -135,6 +140,7 @@ def write_json_atomic(path: str | os.PathLike, payload: dict) -> Path:
 
 
 def write_results(path: str | os.PathLike, protocol: dict, counts: dict[str, int],
-                  systems: dict[str, dict]) -> Path:
+                  systems: dict[str, dict], references: dict[str, dict] | None = None
+                  ) -> Path:
     """Write results.json (see the module docstring)."""
-    return write_json_atomic(path, results_payload(protocol, counts, systems))
+    return write_json_atomic(path, results_payload(protocol, counts, systems, references))
