@@ -12,6 +12,7 @@ from pystanfldcrf.evaluation import (
     balanced_accuracy,
     constant_predictor,
     curves,
+    lead_time,
     mt_components,
     window_table,
 )
@@ -122,3 +123,13 @@ def test_balanced_accuracy_weights_types_equally():
                 "starting": {"2-0": None}}
     assert balanced_accuracy(per_type, "2-0") == pytest.approx(50.0)
     assert balanced_accuracy({"crossing": {"2-0": None}}, "2-0") is None
+
+
+def test_lead_time_is_where_accuracy_stays_above_threshold_until_the_event():
+    curve = {"time_before_s": [1.0, 0.8, 0.6, 0.4, 0.2, 0.0, -0.2],
+             "accuracy": [90.0, 40.0, 75.0, 80.0, 70.0, 95.0, 10.0]}
+    # 0.8 s dips below 70 %, so the accuracy holds >= 70 % from 0.6 s to the event
+    assert lead_time(curve, 70.0) == pytest.approx(0.6)
+    assert lead_time(curve, 96.0) is None          # below the threshold at the event
+    assert lead_time(curve, 30.0) == pytest.approx(1.0)
+    assert lead_time({"time_before_s": [1.0, 0.5], "accuracy": [99.0, 99.0]}) is None

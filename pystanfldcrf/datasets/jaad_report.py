@@ -27,6 +27,7 @@ from ..evaluation.metrics import (
     aligned_table,
     balanced_accuracy,
     constant_predictor,
+    lead_time,
 )
 from ..evaluation.protocol import NestedCVResult, run_nested_cv
 from ..evaluation.results import (
@@ -243,8 +244,10 @@ def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds, reference
         "the paper: + static traffic context). Systems in this report: "
         + ", ".join(systems) + ".", "",
         *_pending(protocol, systems),
-        "**The paper's published JAAD numbers are not available to this project**, so the "
-        "`(paper)` rows below read n/a; we do not quote numbers we cannot check.", "",
+        "**The paper's published JAAD window tables are not available to this project** "
+        "(of the paper, only its abstract is: its headline stopping lead time is compared "
+        "below), so the `(paper)` rows read n/a; we do not quote numbers we cannot check.",
+        "",
         "## Sequences", "",
         f"Data: `{prep.root}`. {prep.n_tracks} behaviour tracks. Selection: "
         f"`--sequences {prep.mode}`" + (" then at most "
@@ -310,6 +313,20 @@ def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds, reference
                      + f" | {_pct(balanced_accuracy(e['windows_per_type'], '2-0'))} | "
                      f"{_pct(balanced_accuracy(e['windows_per_type'], '0-(-1)'))} | "
                      f"{e['mt']['mt']:.3f} |")
+    lines += ["", "### Stopping lead time", "",
+              "The paper's headline (its abstract, arXiv 1907.11881): FLDCRF predicts "
+              "stopping with 70 % accuracy at least 0.9 s before the event on average across "
+              "its two datasets (NTU and JAAD), where the previous best system did so 0.38 s "
+              "before. Ours: the largest time before the event from which the stopping "
+              "accuracy curve stays at or above the threshold up to the event "
+              "(`pystanfldcrf.evaluation.lead_time`); 'not reached' = below it at the event.",
+              "", "| system | 70 % lead time (s) | 50 % lead time (s) |", "|---|---|---|"]
+    for name, e in systems.items():
+        c = e["curves"].get("stopping")
+        vals = [lead_time(c, th) if c else None for th in (70.0, 50.0)]
+        lines.append(f"| {name} | " + " | ".join(
+            "not reached" if v is None else f"{v:.2f}" for v in vals) + " |")
+    lines += ["| FLDCRF, the paper (abstract; NTU and JAAD average) | >= 0.9 | n/a |"]
     lines += ["", "Per type:", "", "| system | type | " + " | ".join(WINDOWS) + " |",
               "|" + "---|" * (len(WINDOWS) + 2)]
     for name, e in systems.items():

@@ -39,6 +39,7 @@ from .metrics import (
     curves,
     evaluate,
     frame_accuracy,
+    lead_time,
     mt_components,
     mt_score,
     window_accuracy,
@@ -60,8 +61,8 @@ __all__ = [
     "MT_WINDOW", "NOT_CROSSING", "SEQUENCE_TYPES", "WINDOWS", "WINDOW_GROUPS", "CVData",
     "FLDCRFFamily", "FitResult", "FoldOutcome", "ModelFamily", "NestedCVResult",
     "OuterFold", "ScoredSequences", "aligned_table", "appropriate_class",
-    "balanced_accuracy", "constant_predictor", "curves",
-    "evaluate", "frame_accuracy", "get_family", "mt_components", "mt_score", "nested_folds",
+    "balanced_accuracy", "constant_predictor", "curves", "evaluate", "frame_accuracy",
+    "get_family", "lead_time", "mt_components", "mt_score", "nested_folds",
     "run_nested_cv", "scored_entry", "setting_key", "stratified_group_kfold", "system_entry",
     "system_name", "window_accuracy", "window_table", "write_json_atomic", "write_results",
 ]

@@ -254,3 +254,22 @@ def balanced_accuracy(windows_per_type: dict[str, dict[str, float | None]], wind
     vals = [w.get(window) for w in windows_per_type.values()]
     vals = [v for v in vals if v is not None]
     return float(np.mean(vals)) if vals else None
+
+
+def lead_time(curve: dict, threshold: float = 70.0) -> float | None:
+    """How early a type's accuracy reaches ``threshold`` % and stays there until the event:
+    the largest time_before >= 0 such that the accuracy curve (:func:`curves`, one type) is
+    >= threshold at every offset from it down to the event (0 s). None when the accuracy
+    at the event is below the threshold (or the curve has no frame at the event). The
+    paper's abstract states its stopping result this way (70 % accuracy at least 0.9 s
+    before the event, vs 0.38 s for the previous best system)."""
+    pairs = sorted(((t, a) for t, a in zip(curve["time_before_s"], curve["accuracy"],
+                                           strict=True) if t >= -_EPS), key=lambda p: p[0])
+    if not pairs or abs(pairs[0][0]) > _EPS or pairs[0][1] < threshold:
+        return None
+    lead = 0.0
+    for t, a in pairs:
+        if a < threshold:
+            break
+        lead = t
+    return float(lead)
