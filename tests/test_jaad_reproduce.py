@@ -39,7 +39,7 @@ def test_quick_reproduction_end_to_end(tmp_path, capsys, monkeypatch):
     text = (out / "README.md").read_text()
     assert "QUICK" in text and "not available" in text
     assert "*always crossing (reference)*" in text and "## Training and inference time" in text
-    assert "### Stopping lead time" in text
+    assert "### Stopping lead time" in text and "FLDCRF-mtn+veh - FLDCRF-mtn" in text
     # the constant predictor's overall accuracy is the crossing+starting share of the frames
     ref = doc["references"]["always crossing"]
     assert 0 < ref["frame_accuracy"] < 100

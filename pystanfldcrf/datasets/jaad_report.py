@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..evaluation import plots
+from ..evaluation.compare import paired_bootstrap
 from ..evaluation.families import get_family
 from ..evaluation.labels import CROSSING, NOT_CROSSING, SEQUENCE_TYPES
 from ..evaluation.metrics import (
@@ -172,6 +173,27 @@ def _window_rows(systems: dict, group: str, references: dict | None = None) -> l
     return rows
 
 
+def comparison_pairs(names) -> list[tuple[str, str, str]]:
+    """(a, b, what it tests) for the paper's claims among the systems present."""
+    names = list(names)
+    pairs = [("FLDCRF-mtn+veh", "FLDCRF-mtn", "vehicle context (the paper's JAAD claim)"),
+             ("FLDCRF-mtn+veh+sta", "FLDCRF-mtn+veh", "static context (beyond the paper)")]
+    pairs += [(f"FLDCRF-{fs}", f"LSTM-{fs}", "FLDCRF vs LSTM, same features (the paper's "
+               "claim)") for fs in ("mtn", "mtn+veh", "mtn+veh+sta")]
+    return [p for p in pairs if p[0] in names and p[1] in names]
+
+
+def _comparison_rows(scored: dict, seed: int = 0) -> list[str]:
+    rows = ["| a - b | tests | pooled 2-0 s | balanced 2-0 s | pooled 0-(-1) s | "
+            "balanced 0-(-1) s |", "|---|---|---|---|---|---|"]
+    for a, b, what in comparison_pairs(scored):
+        early = paired_bootstrap(scored[a], scored[b], "2-0", seed=seed)
+        late = paired_bootstrap(scored[a], scored[b], "0-(-1)", seed=seed)
+        rows.append(f"| {a} - {b} | {what} | {early['pooled']} | {early['balanced']} | "
+                    f"{late['pooled']} | {late['balanced']} |")
+    return rows if len(rows) > 2 else []
+
+
 def _runtime_rows(systems: dict) -> list[str]:
     """The training / inference time comparison (FLDCRF vs other families)."""
     rows = ["| system | train s per outer fold (refit, mean) | inner fits: total train s | "
@@ -219,11 +241,12 @@ def write_report(out: str | os.PathLike, prep: PreparedSequences, protocol: dict
         seq_figs.append((name, fname))
     failed = {name: plots.failed_sequences(aligned_table(sc)) for name, sc in scored.items()}
     _write_text(out / "README.md", _markdown(prep, protocol, systems, seq_figs, failed,
-                                             wall_seconds, references))
+                                             wall_seconds, references, scored))
     return out / "README.md"
 
 
-def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds, references) -> str:
+def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds, references,
+              scored) -> str:
     q = prep.quick
     lines = [f"# JAAD reproduction{' (QUICK run: reduced grid, folds and sequences)' if q else ''}",
              ""]
@@ -327,6 +350,15 @@ def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds, reference
         lines.append(f"| {name} | " + " | ".join(
             "not reached" if v is None else f"{v:.2f}" for v in vals) + " |")
     lines += ["| FLDCRF, the paper (abstract; NTU and JAAD average) | >= 0.9 | n/a |"]
+    comparison = _comparison_rows(scored)
+    if comparison:
+        lines += ["", "### Differences between systems", "",
+                  "Percentage points, a - b, on the same outer-test sequences, with a 95 % "
+                  "paired bootstrap interval over sequences (2000 resamples within each "
+                  "type; `pystanfldcrf.evaluation.compare`). An interval that contains 0 "
+                  "means this data cannot tell the two systems apart. The paper's abstract "
+                  "claims a discernible advance from vehicle context and FLDCRF ahead of "
+                  "the LSTM on identical features.", "", *comparison]
     lines += ["", "Per type:", "", "| system | type | " + " | ".join(WINDOWS) + " |",
               "|" + "---|" * (len(WINDOWS) + 2)]
     for name, e in systems.items():
