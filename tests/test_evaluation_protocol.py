@@ -159,3 +159,55 @@ def test_refit_of_a_fold_runs_as_soon_as_its_inner_fits_are_done():
     first_refit = next(i for i, n in enumerate(calls) if n == n_total)
     assert first_refit == 2 * 2          # right after fold 0's 2 inner folds x 2 settings
     assert sum(n == n_total for n in calls) == 3 and len(calls) == res.n_fits
+
+
+class ConstantOrCentroid(CentroidFamily):
+    """Setting "const" always says crossing (probability 1); "centroid" is the noisy
+    nearest-centroid classifier of CentroidFamily."""
+
+    def settings(self, quick):
+        return [{"kind": "const"}, {"kind": "centroid"}]
+
+    def fit_predict(self, setting, X_train, y_train, X_eval, seed):
+        if setting["kind"] == "centroid":
+            return super().fit_predict({"sign": 1}, X_train, y_train, X_eval, seed)
+        proba = [np.column_stack([np.zeros(len(a)), np.ones(len(a))]) for a in X_eval]
+        return FitResult({"plain": proba}, 0.0, 1e-6, [0, 1], {})
+
+
+def _imbalanced_data(seed=0):
+    """Mostly crossing / starting sequences, few stopping / standing, noisy features."""
+    rng = np.random.default_rng(seed)
+    X, y, types, events, groups, ids = [], [], [], [], [], []
+    k = 0
+    for typ, label, n in [("crossing", 1, 12), ("starting", 1, 12), ("stopping", 0, 3),
+                          ("standing", 0, 3)]:
+        for _ in range(n):
+            lab = np.full(40, label)
+            X.append((lab * 2.0 - 1.0)[:, None] + rng.normal(0, 1.2, (40, 2)))
+            y.append(lab)
+            types.append(typ)
+            events.append(25)
+            groups.append(f"video_{k:03d}")
+            ids.append(f"s{k}")
+            k += 1
+    return CVData(X, y, types, events, groups, ids)
+
+
+def test_selection_score_mt_prefers_the_constant_balanced_the_classifier():
+    data = _imbalanced_data()
+    by_mt = run_nested_cv(ConstantOrCentroid(), data, n_outer=3, n_inner=2)
+    by_bal = run_nested_cv(ConstantOrCentroid(), data, n_outer=3, n_inner=2,
+                           selection="balanced")
+    for f_mt, f_bal in zip(by_mt.folds, by_bal.folds, strict=True):
+        # mt of the constant: pooled accuracy = probability = the crossing share, std 0
+        assert f_mt.selected_setting == {"kind": "const"}
+        assert f_mt.selection == "mt" and f_mt.inner_score == {}
+        assert f_bal.selected_setting == {"kind": "centroid"}
+        scores = f_bal.inner_score
+        assert scores['{"kind": "const"}']["plain"] == pytest.approx(0.5)
+        assert scores['{"kind": "centroid"}']["plain"] > 0.6
+        assert f_bal.inner_mt == f_mt.inner_mt      # mt is still reported
+    assert system_entry(by_bal)["folds"][0]["selection"] == "balanced"
+    with pytest.raises(ValueError, match="selection 'accuracy'"):
+        run_nested_cv(ConstantOrCentroid(), data, n_outer=3, n_inner=2, selection="accuracy")

@@ -43,6 +43,10 @@ def register(subparsers) -> None:
                         "fldcrf, mtn,mtn+veh for lstm)")
     j.add_argument("--seed", type=int, default=0, help="seed of draws, folds and fits")
     j.add_argument("--cache-dir", default=None, help="cache of the parsed annotations")
+    j.add_argument("--selection", choices=("mt", "balanced"), default="mt",
+                   help="inner-validation score that selects the setting: mt (the paper's "
+                        "eq. 9, default) or balanced (per-type mean accuracy, beyond the "
+                        "paper)")
     j.add_argument("--resume", action="store_true",
                    help="reuse the systems already run into OUT/systems/ with the same "
                         "sequences, protocol and version (a long run in pieces)")
@@ -87,7 +91,7 @@ def run_jaad(args) -> int:
         for fs in systems[model]:
             name = jr.system_name(model, fs)
             try:
-                key = jr.system_fingerprint(prep, model, fs, args.seed)
+                key = jr.system_fingerprint(prep, model, fs, args.seed, args.selection)
                 cached = jr_runs.load_record(out, name, key) if args.resume else None
             except ImportError as exc:
                 print(f"error: {exc}", file=sys.stderr)
@@ -106,7 +110,7 @@ def run_jaad(args) -> int:
 
                 try:
                     res, cols = jr.run_system(prep, model, fs, jobs=args.jobs, seed=args.seed,
-                                              progress=bar)
+                                              progress=bar, selection=args.selection)
                 except ImportError as exc:
                     print(f"error: {exc}", file=sys.stderr)
                     return 1
@@ -123,7 +127,7 @@ def run_jaad(args) -> int:
             # the report is rewritten after every system, so a long run keeps what it has
             wall = time.perf_counter() - t0
             protocol = jr.protocol_description(prep, models, systems, args.seed, args.jobs,
-                                               command)
+                                               command, args.selection)
             readme = jr.write_report(out, prep, protocol, results, scored, wall)
     print(f"report: {readme} ({wall / 60:.1f} min)")
     return 0

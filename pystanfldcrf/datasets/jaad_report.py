@@ -89,19 +89,20 @@ def prepare_sequences(data=None, mode: str = "paper", quick: bool = False, seed:
 
 
 def run_system(prep: PreparedSequences, model: str, feature_set: str, *, jobs: int = 1,
-               seed: int = 0, progress=None, family_kwargs: dict | None = None
-               ) -> tuple[NestedCVResult, list[str]]:
+               seed: int = 0, progress=None, family_kwargs: dict | None = None,
+               selection: str = "mt") -> tuple[NestedCVResult, list[str]]:
     """Features of ``feature_set`` + the nested CV of family ``model``; (result, columns)."""
     data, cols = cv_data(prep.sequences, feature_set, prep.tables)
     proto = QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL
     family = get_family(model, **(family_kwargs or {}))
     res = run_nested_cv(family, data, n_outer=proto["n_outer"], n_inner=proto["n_inner"],
-                        quick=prep.quick, jobs=jobs, seed=seed, progress=progress)
+                        quick=prep.quick, jobs=jobs, seed=seed, progress=progress,
+                        selection=selection)
     return res, cols
 
 
-def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, seed: int
-                       ) -> str:
+def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, seed: int,
+                       selection: str = "mt") -> str:
     """Fingerprint of one system's run (see :mod:`.jaad_runs`): version, sequence ids,
     folds, seed, the family's grid and the feature columns."""
     from .. import __version__
@@ -112,21 +113,26 @@ def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, se
     _, cols = sequence_features(first, feature_set, prep.tables[first.id])
     proto = dict(QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL, quick=prep.quick, seed=seed,
                  grid=get_family(model).settings(prep.quick))
+    if selection != "mt":  # (records of mt runs keep their fingerprint)
+        proto["selection"] = selection
     return fingerprint(version=__version__, sequence_ids=[s.id for s in prep.sequences],
                        protocol=proto, model=model, feature_set=feature_set,
                        feature_columns=cols)
 
 
 def protocol_description(prep: PreparedSequences, models, systems, seed: int, jobs: int,
-                         command: str) -> dict:
+                         command: str, selection: str = "mt") -> dict:
     proto = QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL
     return {
         "dataset": "JAAD 2.0 annotations", "data": prep.root, "command": command,
         "quick": prep.quick, "sequences": prep.mode, "seed": seed, "jobs": jobs,
         "n_outer": proto["n_outer"], "n_inner": proto["n_inner"],
         "grouped_by": "video", "stratified_by": "sequence type",
-        "selection_metric": "mt (eq. 9) over time_before in "
-                            f"[{MT_WINDOW[1]}, {MT_WINDOW[0]:.3f}] s, pooled inner validation",
+        "selection_metric": ("mt (eq. 9)" if selection == "mt" else
+                             "balanced (per-type mean accuracy; beyond the paper)")
+                            + f" over time_before in [{MT_WINDOW[1]}, {MT_WINDOW[0]:.3f}] s, "
+                            "pooled inner validation",
+        "selection": selection,
         "fps": rules.TARGET_FPS, "pred_ahead_frames": rules.PRED_AHEAD,
         "windows_s_before_event": {k: list(v) for k, v in WINDOWS.items()},
         "models": list(models), "feature_sets": {m: list(s) for m, s in systems.items()},
@@ -302,6 +308,9 @@ def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds, reference
               "- `paper` draw: seeded (numpy default_rng(seed)) draw of the paper's counts "
               "per type.", "",
               "## Protocol", "",
+              *(["**Selection by the balanced score (per-type mean accuracy over the mt "
+                 "frames; beyond the paper), not by mt.** Everything else as below.", ""]
+                if protocol.get("selection", "mt") != "mt" else []),
               f"Nested cross-validation, {protocol['n_outer']} outer x {protocol['n_inner']} "
               "inner folds, grouped by video (no video in both training and test) and "
               "stratified by sequence type. Settings (layers/states) are chosen per outer "

@@ -273,3 +273,19 @@ def lead_time(curve: dict, threshold: float = 70.0) -> float | None:
             break
         lead = t
     return float(lead)
+
+
+def balanced_window_score(table: pd.DataFrame, window: tuple[float, float] = MT_WINDOW
+                          ) -> float:
+    """Mean over the sequence types of their accuracy (fraction) in ``window`` (default the
+    mt window): a selection score on which every constant predictor gets 1 / (number of
+    classes among the types), i.e. 0.5; NaN when the window is empty."""
+    sub = table[_in_window(table, *window)]
+    if sub.empty:
+        return float("nan")
+    return float(sub.groupby("type")["correct"].mean().mean())
+
+
+#: model-selection scores of the nested CV: "mt" (the paper's eq. 9, the default) or
+#: "balanced" (beyond the paper: per-type mean accuracy over the same frames)
+SELECTION_SCORES = {"mt": mt_score, "balanced": balanced_window_score}

@@ -40,7 +40,7 @@ import numpy as np
 
 from .folds import OuterFold, nested_folds
 from .labels import SEQUENCE_TYPES
-from .metrics import ScoredSequences, aligned_table, mt_components
+from .metrics import SELECTION_SCORES, ScoredSequences, aligned_table, mt_components
 
 logger = logging.getLogger(__name__)
 
@@ -123,6 +123,9 @@ class FoldOutcome:
     n_test: int
     test_videos: list[str]
     info: dict = field(default_factory=dict)
+    #: the selection score ("mt" or "balanced") and its inner values when it is not mt
+    selection: str = "mt"
+    inner_score: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 @dataclass
@@ -156,16 +159,21 @@ def run_nested_cv(family: ModelFamily, data: CVData, *, n_outer: int = 5, n_inne
                   quick: bool = False, jobs: int = 1, seed: int = 0,
                   settings: list[dict] | None = None,
                   progress: Callable[[int], Any] | None = None,
-                  plan: list[OuterFold] | None = None) -> NestedCVResult:
+                  plan: list[OuterFold] | None = None, selection: str = "mt"
+                  ) -> NestedCVResult:
     """Run the nested CV of ``family`` on ``data`` (see the module docstring).
 
     jobs: worker processes for independent fits (1 = run in this process).
     progress: optional factory ``progress(total) -> tqdm-like`` with ``update(n)`` and
         ``close()``; the CLI passes tqdm.
     plan: optional precomputed :func:`.folds.nested_folds` (default: from groups / types).
+    selection: the inner-validation score that picks the setting, "mt" (the paper's, the
+        default) or "balanced" (:func:`.metrics.balanced_window_score`).
     Raises RuntimeError when a refit fails; a failing inner fit only disqualifies its
     setting (logged as a warning).
     """
+    if selection not in SELECTION_SCORES:
+        raise ValueError(f"selection {selection!r}: expected one of {list(SELECTION_SCORES)}")
     t_start = time.perf_counter()
     grid = list(settings) if settings is not None else list(family.settings(quick))
     if not grid:
@@ -203,7 +211,8 @@ def run_nested_cv(family: ModelFamily, data: CVData, *, n_outer: int = 5, n_inne
             o = key[0]
             remaining[o] -= 1
             if remaining[o] == 0:
-                chosen[o] = _select(folds[o], grid, inner_results, data, family.name)
+                chosen[o] = _select(folds[o], grid, inner_results, data, family.name,
+                                    selection)
                 fit_seed = seed * 100003 + o * 101 + 97
                 todo.appendleft((("outer", o), grid[chosen[o][0]], folds[o].train,
                                  folds[o].test, fit_seed))
@@ -244,7 +253,7 @@ def run_nested_cv(family: ModelFamily, data: CVData, *, n_outer: int = 5, n_inne
     classes = None
     outcomes = []
     for fold in plan:
-        s, v, mts = chosen[fold.index]
+        s, v, mts, scores = chosen[fold.index]
         r = outer_results[fold.index]
         if classes is None:
             classes = list(r.classes)
@@ -256,7 +265,8 @@ def run_nested_cv(family: ModelFamily, data: CVData, *, n_outer: int = 5, n_inne
         outcomes.append(FoldOutcome(
             fold.index, grid[s], v, mts, float(r.train_seconds),
             float(r.infer_seconds_per_frame), len(fold.train), len(fold.test),
-            sorted({data.groups[i] for i in fold.test}), dict(r.info)))
+            sorted({data.groups[i] for i in fold.test}), dict(r.info), selection,
+            scores if selection != "mt" else {}))
     missing = [data.ids[i] for i, p in enumerate(proba_all) if p is None]
     if missing:
         raise RuntimeError(f"sequences never in an outer test fold: {missing[:5]}")
@@ -270,30 +280,35 @@ def run_nested_cv(family: ModelFamily, data: CVData, *, n_outer: int = 5, n_inne
 
 
 def _select(fold: OuterFold, grid: list[dict], inner_results: dict, data: CVData,
-            family_name: str) -> tuple[int, str, dict[str, dict[str, float]]]:
-    """(setting index, variant, mt table) of highest pooled inner-validation mt."""
+            family_name: str, selection: str = "mt"
+            ) -> tuple[int, str, dict[str, dict[str, float]], dict[str, dict[str, float]]]:
+    """(setting index, variant, mt table, selection-score table) of the highest pooled
+    inner-validation selection score (mt unless ``selection`` says otherwise)."""
+    score_of = SELECTION_SCORES[selection]
     mts: dict[str, dict[str, float]] = {}
+    scores: dict[str, dict[str, float]] = {}
     best = None
     va_all = np.concatenate([va for _, va in fold.inner])
     for s, setting in enumerate(grid):
         results = [inner_results[(fold.index, i, s)] for i in range(len(fold.inner))]
         k = setting_key(setting)
-        mts[k] = {}
+        mts[k], scores[k] = {}, {}
         if any(r is None for r in results):
             continue
         for v in results[0].proba:
             proba = [p for r in results for p in r.proba[v]]
-            sc = _scored(data.subset(va_all), results[0].classes, proba)
-            mt = mt_components(aligned_table(sc))["mt"]
-            mts[k][v] = float(mt)
-            if np.isfinite(mt) and (best is None or mt > best[0]):
-                best = (mt, s, v)
+            table = aligned_table(_scored(data.subset(va_all), results[0].classes, proba))
+            mts[k][v] = float(mt_components(table)["mt"])
+            score = mts[k][v] if selection == "mt" else float(score_of(table))
+            scores[k][v] = score
+            if np.isfinite(score) and (best is None or score > best[0]):
+                best = (score, s, v)
     if best is None:
         raise RuntimeError(f"outer fold {fold.index}: every setting of {family_name!r} "
-                           "failed or had no frames in the mt window")
-    logger.info("outer fold %d: selected %s / %s (mt=%.4f)", fold.index,
-                setting_key(grid[best[1]]), best[2], best[0])
-    return best[1], best[2], mts
+                           f"failed or had no frames in the {selection} window")
+    logger.info("outer fold %d: selected %s / %s (%s=%.4f)", fold.index,
+                setting_key(grid[best[1]]), best[2], selection, best[0])
+    return best[1], best[2], mts, scores
 
 
 def default_jobs() -> int:

@@ -80,6 +80,8 @@ def system_entry(result: NestedCVResult, groups: dict[str, Sequence[str]] | None
             "train_seconds": f.train_seconds,
             "infer_us_per_frame": f.infer_seconds_per_frame * 1e6,
             "test_videos": f.test_videos, "info": f.info,
+            **({"selection": f.selection, "inner_score": f.inner_score}
+               if f.selection != "mt" else {}),
         } for f in result.folds],
         "n_fits": result.n_fits,
         "wall_seconds": result.wall_seconds,
