@@ -93,10 +93,7 @@ def run_jaad(args) -> int:
             try:
                 key = jr.system_fingerprint(prep, model, fs, args.seed, args.selection)
                 cached = jr_runs.load_record(out, name, key) if args.resume else None
-            except ImportError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 1
-            except ValueError as exc:
+            except (ImportError, ValueError) as exc:  # family missing / damaged record
                 print(f"error: {exc}", file=sys.stderr)
                 return 1
             if cached is not None:
