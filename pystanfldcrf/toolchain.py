@@ -79,6 +79,13 @@ _INCLUDE_RE = re.compile(r'^\s*#include\s+[<"]?([^>"\s]+)[>"]?', re.MULTILINE)
 _USER_HEADER_RE = re.compile(r"^\s*//\s*user_header:\s*(\S+)\s*$", re.MULTILINE)
 # Bumped whenever the way executables are built changes.
 _BUILD_LAYOUT = "1"
+# Bumped whenever only the way executables are linked changes (objects are reused).
+# 2: the shared libraries sit beside the executable (runpath $ORIGIN), so a cached build
+# keeps working when the environment (virtualenv) that built it is removed.
+_LINK_LAYOUT = "2"
+_RUNPATH = ("-Wl,-rpath,$ORIGIN",)
+#: shared libraries of the wheel's lib folder that executables load at run time
+SHARED_LIBRARIES = ("libtbb.so.2",)
 
 
 class StanCompileError(RuntimeError):
@@ -331,8 +338,19 @@ def _build_key(stan_file: Path, includes: list[Path], threads: bool = False) -> 
     h = hashlib.sha256()
     h.update(_model_key(stan_file, includes, threads).encode())
     h.update(_frontend_key(threads).encode())
-    h.update(" ".join(LIBS).encode())
+    h.update(" ".join((*LIBS, *_RUNPATH, _LINK_LAYOUT)).encode())
     return h.hexdigest()[:16]
+
+
+def _copy_shared_libraries(lib_dir: Path, dest: Path) -> None:
+    """Copy the run-time libraries (SHARED_LIBRARIES) next to an executable linked with
+    runpath $ORIGIN, so the build does not depend on the folder it was linked from."""
+    for name in SHARED_LIBRARIES:
+        src = lib_dir / name
+        if not src.exists():
+            raise StanCompileError(f"{src} not found: the httpstan wheel's lib folder "
+                                   "should ship it (reinstall httpstan)")
+        shutil.copy2(src, dest / name)
 
 
 def _model_object_path(path: Path, includes: list[Path], threads: bool) -> Path:
@@ -437,8 +455,9 @@ def build(stan_file: str | os.PathLike[str], *, force: bool = False,
         tmp = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=final.parent))
         try:
             _run(["g++", "-O3", "-pthread", str(frontend), str(obj), "-o",
-                  str(tmp / path.stem), f"-L{hdir / 'lib'}", *LIBS,
-                  f"-Wl,-rpath,{hdir / 'lib'}"], f"linking {path.name}")
+                  str(tmp / path.stem), f"-L{hdir / 'lib'}", *LIBS, *_RUNPATH],
+                  f"linking {path.name}")
+            _copy_shared_libraries(hdir / "lib", tmp)
             shutil.copy2(path, tmp / path.name)
             if force and final.exists():
                 shutil.rmtree(final)

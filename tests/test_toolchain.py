@@ -294,3 +294,22 @@ def test_compile_slots_limit_concurrent_compiles(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="PYSTANFLDCRF_COMPILE_SLOTS"):
         with toolchain._compile_slot():
             pass
+
+
+def test_executables_carry_their_shared_libraries(model, tmp_path):
+    """A cached build loads libtbb from its own folder (runpath $ORIGIN), so removing the
+    virtualenv that linked it cannot break it; a copy of the folder loads its own copy."""
+    import shutil
+
+    if toolchain.info().toolchain != "httpstan-wheel":
+        pytest.skip("real CmdStan builds link as CmdStan does")
+    exe = Path(model.exe_file)
+    copy = tmp_path / "moved"
+    shutil.copytree(exe.parent, copy)
+    moved = copy / exe.name
+    resolved = subprocess.run(["ldd", str(moved)], capture_output=True, text=True,
+                              check=True).stdout
+    tbb = [line for line in resolved.splitlines() if "libtbb" in line]
+    assert tbb and all(str(copy) in line for line in tbb), resolved
+    out = subprocess.run([str(moved), "info"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
