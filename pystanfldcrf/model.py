@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from pystanfldcrf import inference
+from pystanfldcrf import atomic, inference
 from pystanfldcrf.sequences import as_label_sequences, as_sequences, restore_container
 from pystanfldcrf.structure import PARAM_GROUPS, Layout
 
@@ -554,15 +554,7 @@ class FLDCRF:
             "n_iter": self.n_iter_,
             "metadata": metadata or {},
         }
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
-        try:
-            with os.fdopen(fd, "w") as fh:
-                json.dump(doc, fh, default=_jsonable)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic.write_json(path, doc, default=_jsonable)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> FLDCRF:

@@ -20,7 +20,6 @@ row (1-based data row, header not counted), sequence and frame at fault.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +27,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from pystanfldcrf.atomic import atomic_path
 
 __all__ = [
     "CSV_SUFFIXES",
@@ -139,17 +140,11 @@ def write_table(df: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     fmt = table_format(path, "output")
     if fmt == "parquet":
         _require_pyarrow()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         if fmt == "parquet":
             df.to_parquet(tmp, index=False, engine="pyarrow")
         else:
             df.to_csv(tmp, index=False)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 

@@ -47,6 +47,8 @@ from pathlib import Path
 import cmdstanpy
 from filelock import FileLock, Timeout
 
+from pystanfldcrf.atomic import atomic_path
+
 __all__ = [
     "BuildResult",
     "StanCompileError",
@@ -288,16 +290,10 @@ def build_frontend(*, force: bool = False, threads: bool = False) -> Path:
         hdir = _httpstan_dir()
         log.info("Compiling the Stan front end once (about a minute)...")
         start = time.perf_counter()
-        fd, tmp = tempfile.mkstemp(suffix=".o", dir=obj.parent)
-        os.close(fd)
-        try:
-            with _compile_slot():
-                _run(["g++", *_cxxflags(threads), f"-I{hdir / 'include'}", "-c",
-                      str(_frontend_source()),
-                      "-o", tmp], "compiling the C++ front end")
-            _atomic_publish(Path(tmp), obj)
-        finally:
-            Path(tmp).unlink(missing_ok=True)
+        with atomic_path(obj) as tmp, _compile_slot():
+            _run(["g++", *_cxxflags(threads), f"-I{hdir / 'include'}", "-c",
+                  str(_frontend_source()),
+                  "-o", str(tmp)], "compiling the C++ front end")
         log.info("Front end compiled in %.1f s", time.perf_counter() - start)
     return obj
 

@@ -22,7 +22,6 @@ import contextlib
 import json
 import logging
 import os
-import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -30,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from pystanfldcrf.atomic import atomic_open
 from pystanfldcrf.sequences import as_label_sequences, as_sequences, restore_container
 
 logger = logging.getLogger(__name__)
@@ -401,16 +401,8 @@ class LSTMClassifier:
             "metadata_json": json.dumps(self._metadata()),
             "state_dict": {k: v.detach().clone() for k, v in self._net.state_dict().items()},
         }
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                torch.save(payload, fh)
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+        with atomic_open(path, "wb") as fh:
+            torch.save(payload, fh)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> LSTMClassifier:

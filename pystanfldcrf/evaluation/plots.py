@@ -8,7 +8,6 @@ pred_ahead horizon (1.33 s). Figures are written atomically (temporary file + os
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -18,9 +17,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from ..atomic import atomic_path  # noqa: E402
 from .labels import FPS, SEQUENCE_TYPES  # noqa: E402
 from .metrics import WINDOWS, window_accuracy  # noqa: E402
-from .results import file_mode  # noqa: E402
 
 PRED_AHEAD_S = 20 / FPS
 
@@ -29,16 +28,12 @@ def _save(fig, path: str | os.PathLike) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     # hidden ``.NAME.*.tmp``: the name --resume recognises as left by a killed run
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, bbox_inches="tight",
+                        format=path.suffix.lstrip(".") or "png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 

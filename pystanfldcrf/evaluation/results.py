@@ -24,16 +24,15 @@ other groups (e.g. the simulator's "crossing", "stopping", "overall") passes its
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from .. import faults
+from .. import atomic
+from ..atomic import file_mode  # noqa: F401  (re-exported: used by report writers)
 from .metrics import (
     ScoredSequences,
     aligned_table,
@@ -117,30 +116,11 @@ def _clean(obj):
     return obj
 
 
-def file_mode() -> int:
-    """Permissions of a normal new file under the current umask (mkstemp makes 0600)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
 def write_json_atomic(path: str | os.PathLike, payload: dict) -> Path:
     """Write JSON (NaN/inf as null) to ``path`` atomically (temporary file + os.replace)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(_clean(payload), indent=1, sort_keys=False)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text + "\n")
-        os.chmod(tmp, file_mode())
-        faults.point(f"write {path.name}")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic.write_json(path, _clean(payload), indent=1, trailing_newline=True,
+                             make_parents=True, before_replace=f"write {path.name}")
 
 
 def write_results(path: str | os.PathLike, protocol: dict, counts: dict[str, int],
