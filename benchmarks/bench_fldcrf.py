@@ -37,8 +37,9 @@ from pathlib import Path
 import numpy as np
 
 from pystanfldcrf import FLDCRF, inference
+from pystanfldcrf.estimator import compiled_program
 from pystanfldcrf.machine import machine_description
-from pystanfldcrf.model import _compiled_model, write_stan_data
+from pystanfldcrf.stan_io import write_stan_data
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = [(1, 1), (1, 3), (2, 2), (2, 3)]
@@ -98,7 +99,7 @@ def time_log_prob(est: FLDCRF, xs, ys, n_sets: int, rng: np.random.Generator,
     """Seconds per log density + gradient evaluation of the Stan program: its log_prob
     method on n_sets parameter sets minus the same on one set (start-up, data reading).
     All parameters are unconstrained, so the unconstrained vector is the packed one."""
-    exe = exe or str(_compiled_model().exe_file)
+    exe = exe or str(compiled_program().exe_file)
     layout = est.layout_
     groups = ("emission", "bias", "transition", "influence")
     env = dict(os.environ, STAN_NUM_THREADS=str(threads))
@@ -253,8 +254,8 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
     t_start = time.perf_counter()
     load_before = os.getloadavg()
-    fast_exe = str(_compiled_model().exe_file)   # compile (or find) before timing anything
-    ref_exe = str(_compiled_model("fldcrf_reference").exe_file)
+    fast_exe = str(compiled_program().exe_file)   # compile (or find) before timing anything
+    ref_exe = str(compiled_program("fldcrf_reference").exe_file)
 
     # ---------------------------------------------------------------- training
     rows, models = [], {}
@@ -441,7 +442,7 @@ def main(argv: list[str] | None = None) -> int:
         f"optimize call: start-up, reading the data, {lc_row['iter']} iterations, writing "
         f"the CSV) {lc_row['optimizer']:.2f} s and {lc_row['cpu']:.2f} s CPU; the data dict "
         f"{overhead['prep']:.2f} s; the data file {overhead['json']:.2f} s with the "
-        f"standard library's C JSON encoder (`model.write_stan_data`, written once per fit "
+        f"standard library's C JSON encoder (`stan_io.write_stan_data`, written once per fit "
         f"for all restarts) where cmdstanpy's own writer (stanio) takes "
         f"{overhead['stanio_json']:.2f} s for the same dict.",
         "",

@@ -6,7 +6,10 @@ theta), so the same programs that give the penalised MAP with ``optimize`` give 
 posterior with ``sample``. :func:`fit_posterior` runs the chains on an estimator's data,
 keeps the draws (``Posterior``), stores ``arviz.InferenceData`` as ``idata_`` and
 reports R-hat, ESS and divergences (warning with :class:`SamplingWarning` when they are
-poor).
+poor). The estimators call it from ``fit(X, y, method="sample", **options)``
+(:class:`pystanfldcrf.estimator.FLDCRFEstimator`) and read their predictions from
+``posterior_``; this module needs nothing of theirs beyond public settings
+(``random_state``, ``init_scale``) and the fitted ``layout_``.
 
 Label switching. The hidden states of one label are exchangeable: permuting them (the
 rows of W_l, b_l, both axes of A_l within the block and the matching axis of every
@@ -35,8 +38,7 @@ import numpy as np
 
 from pystanfldcrf.structure import PARAM_GROUPS
 
-__all__ = ["SamplingWarning", "Posterior", "fit_posterior", "sample_fldcrf", "predict_proba",
-           "diagnostics"]
+__all__ = ["SamplingWarning", "Posterior", "fit_posterior", "diagnostics"]
 
 log = logging.getLogger(__name__)
 
@@ -268,42 +270,3 @@ def _posterior(fit: Any, layout: Any, max_draws: int) -> Posterior:
             chain.append(c)
             lp.append(row[lp_col])
     return Posterior(draws, np.asarray(chain), np.asarray(lp, dtype=float), max_draws)
-
-
-# ---------------------------------------------------------------- single-label model
-def sample_fldcrf(est: Any, X: Any, y: Any, lengths: Any = None, sample_weight: Any = None,
-                  **options: Any) -> Any:
-    """NUTS for a single-label :class:`pystanfldcrf.FLDCRF` (the same Stan program as its
-    BFGS fit, sequence weights included); options as for :func:`fit_posterior`. Returns
-    ``est``."""
-    from pystanfldcrf.model import _compiled_model
-
-    est._check_settings()
-    xs, ys, classes, mean, scale, layout = est._prepare_fit_data(X, y, lengths, sample_weight)
-    data = est._data_dict(xs, ys, layout, sample_weight)
-    est.classes_ = classes
-    est.n_features_in_ = layout.n_features
-    est.layout_ = layout
-    est.mean_, est.scale_ = mean, scale
-    est.restarts_ = []
-    return fit_posterior(est, _compiled_model(), data, **options)
-
-
-def predict_proba(est: Any, X: Any, lengths: Any = None, mode: str = "filter",
-                  interval: float | None = None) -> Any:
-    """Posterior-mean label probabilities of a sampled single-label FLDCRF, (T_i, K) per
-    sequence in X's container; with ``interval`` a tuple (mean, lower, upper)."""
-    from pystanfldcrf import inference
-    from pystanfldcrf.sequences import restore_container
-
-    if mode not in ("filter", "smooth"):
-        raise ValueError(f"mode must be one of ('filter', 'smooth'), got {mode!r}")
-    if getattr(est, "posterior_", None) is None:
-        raise RuntimeError("this model was not fitted with method='sample'")
-    xs, kind = est._transform(X, lengths)
-    fn = inference.filter_proba if mode == "filter" else inference.smooth_proba
-    mean, lo, hi = est.posterior_.proba(lambda p, x: fn(p, est.layout_, x, est.partition),
-                                        xs, interval)
-    if interval is None:
-        return restore_container(mean, kind)
-    return tuple(restore_container(part, kind) for part in (mean, lo, hi))

@@ -30,8 +30,10 @@ __all__ = [
     "PARTITIONS",
     "node_potentials",
     "partition_mask",
+    "forward_step",
     "forward",
     "backward",
+    "log_sum_exp",
     "log_partition",
     "log_numerator",
     "log_likelihood",
@@ -49,13 +51,16 @@ PARTITIONS = ("full", "consistent")
 
 
 # --------------------------------------------------------------------- helpers
-def _lse(a: np.ndarray, axis: int | tuple[int, ...] | None) -> np.ndarray:
+def log_sum_exp(a: np.ndarray, axis: int | tuple[int, ...] | None) -> np.ndarray:
     """log-sum-exp over ``axis``, exact for -inf entries (all -inf gives -inf)."""
     m = np.max(a, axis=axis, keepdims=True)
     m = np.where(np.isfinite(m), m, 0.0)
     with np.errstate(divide="ignore"):
         out = np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m
     return np.squeeze(out, axis=axis) if axis is not None else out.reshape(())
+
+
+_lse = log_sum_exp
 
 
 def _joint_axes(layout: Layout) -> tuple[int, ...]:
@@ -158,12 +163,20 @@ def _max_step(score: np.ndarray, transitions: Sequence[np.ndarray]
 
 
 # ----------------------------------------------------------- forward/backward
+def forward_step(log_alpha: np.ndarray | None, node_t: np.ndarray,
+                 transitions: Sequence[np.ndarray]) -> np.ndarray:
+    """log alpha_t from log alpha_{t-1} (None at the first frame) and node_t."""
+    if log_alpha is None:
+        return node_t
+    return node_t + _transition_step(log_alpha, transitions)
+
+
 def forward(node: np.ndarray, transitions: Sequence[np.ndarray]) -> np.ndarray:
     """Unnormalised log alphas, same shape as ``node`` (frames on axis 0)."""
     out = np.empty_like(node)
     out[0] = node[0]
     for t in range(1, len(node)):
-        out[t] = node[t] + _transition_step(out[t - 1], transitions)
+        out[t] = forward_step(out[t - 1], node[t], transitions)
     return out
 
 

@@ -11,40 +11,31 @@ backward recursions (:mod:`pystanfldcrf.inference`) on a :class:`MultiLabelLayou
 only the clamping, the per-layer label marginals and Viterbi differ. The Stan program
 is ``stan/fldcrf_multilabel.stan``.
 
-    m = FLDCRF(n_layers=2, n_states=2, multilabel=True)      # a MultiLabelFLDCRF
+    m = MultiLabelFLDCRF(n_layers=2, n_states=2)
     m.fit(X, Y)                         # Y: list of (T_i, L) labels, one column per layer
     m.classes_                          # list of L arrays (each layer's own classes)
     m.predict_proba(X, mode="smooth")   # per sequence a list of L arrays (T_i, K_l)
     m.predict(X) ; m.decode(X)          # (T_i, L) labels per sequence
+    f = m.online_filter()               # f.update(x_t) -> list of L arrays (K_l,)
+    m.save("m.json") ; MultiLabelFLDCRF.load("m.json")
 """
 
 from __future__ import annotations
 
-import logging
-import tempfile
-import time
-import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from pystanfldcrf import inference
-from pystanfldcrf.model import (
-    FLDCRF,
-    ConvergenceWarning,
-    _termination,
-    check_common_settings,
-    check_sample_weight,
-    weighted_standardization,
-    write_stan_data,
-)
-from pystanfldcrf.sequences import as_sequences
-from pystanfldcrf.structure import PARAM_GROUPS, Layout
+from pystanfldcrf.estimator import FLDCRFEstimator, encode_labels
+from pystanfldcrf.sequences import restore_container
+from pystanfldcrf.structure import Layout
 
 __all__ = [
     "MultiLabelLayout",
     "MultiLabelFLDCRF",
+    "MultiLabelStreamingFilter",
     "log_likelihood",
     "total_log_likelihood",
     "filter_proba",
@@ -53,11 +44,7 @@ __all__ = [
     "as_multilabel_sequences",
 ]
 
-log = logging.getLogger(__name__)
-
-MODES = ("filter", "smooth")
-METHODS = ("optimize", "sample")
-ALGORITHMS = ("bfgs", "lbfgs")
+FORMAT = "pystanfldcrf.MultiLabelFLDCRF"
 
 
 # ===================================================================== layout
@@ -110,14 +97,6 @@ class MultiLabelLayout(Layout):
 
 
 # ===================================================================== engine
-def _lse(a: np.ndarray, axis: Any) -> np.ndarray:
-    m = np.max(a, axis=axis, keepdims=True)
-    m = np.where(np.isfinite(m), m, 0.0)
-    with np.errstate(divide="ignore"):
-        out = np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m
-    return np.squeeze(out, axis=axis)
-
-
 def _clamp(node: np.ndarray, layout: MultiLabelLayout, y: np.ndarray) -> np.ndarray:
     """Keep at frame t only the joint states whose layer l has label y[t, l], every l."""
     y = np.asarray(y)
@@ -129,7 +108,7 @@ def _clamp(node: np.ndarray, layout: MultiLabelLayout, y: np.ndarray) -> np.ndar
 
 
 def _log_total(log_alpha_last: np.ndarray, layout: MultiLabelLayout) -> float:
-    return float(_lse(log_alpha_last, axis=tuple(range(-layout.n_layers, 0))))
+    return float(inference.log_sum_exp(log_alpha_last, axis=tuple(range(-layout.n_layers, 0))))
 
 
 def log_likelihood(params: dict[str, Any], layout: MultiLabelLayout, x: np.ndarray,
@@ -161,7 +140,7 @@ def layer_marginals(log_q: np.ndarray, layout: MultiLabelLayout) -> list[np.ndar
     P(y_{l,t} = k) = sum of q_t over joint states with label(h_l) = k (q_t normalised).
     """
     axes = tuple(range(1, layout.n_layers + 1))
-    log_q = log_q - _lse(log_q, axis=axes).reshape((-1,) + (1,) * layout.n_layers)
+    log_q = log_q - inference.log_sum_exp(log_q, axis=axes).reshape((-1,) + (1,) * layout.n_layers)
     q = np.exp(log_q)
     out = []
     for li in range(layout.n_layers):
@@ -254,112 +233,106 @@ def as_multilabel_sequences(Y: Any, lengths: list[int], n_layers: int, name: str
     return parts
 
 
-def _restore(per_seq: list[Any], kind: str) -> Any:
-    if kind == "list":
-        return per_seq
-    if kind == "concat":
-        return np.concatenate(per_seq)
-    return np.stack(per_seq)
-
-
 def _restore_layers(per_seq: list[list[np.ndarray]], kind: str) -> Any:
     """Per sequence a list of L arrays -> the caller's container (list: as is; concat /
     stacked: a list of L arrays concatenated / stacked over sequences)."""
     if kind == "list":
         return per_seq
-    L = len(per_seq[0])
-    return [_restore([p[li] for p in per_seq], kind) for li in range(L)]
+    return [restore_container([p[li] for p in per_seq], kind)
+            for li in range(len(per_seq[0]))]
+
+
+# ===================================================================== streaming
+class MultiLabelStreamingFilter:
+    """Online filter of a multi-label model: one :meth:`update` per raw frame gives
+    P(y_{l,t} = k | x_1..x_t) for every layer, exactly the forward pass of
+    :func:`filter_proba` (in log space, normalised every frame)."""
+
+    def __init__(self, params: dict[str, Any], layout: MultiLabelLayout,
+                 mean: np.ndarray | None = None, scale: np.ndarray | None = None) -> None:
+        layout.check_params(params)
+        self._params = params
+        self._layout = layout
+        self._D = layout.n_features
+        self._mean = np.zeros(self._D) if mean is None else np.asarray(mean, dtype=float)
+        self._scale = np.ones(self._D) if scale is None else np.asarray(scale, dtype=float)
+        self._A = [np.asarray(A, dtype=float) for A in params["transition"]]
+        self._log_alpha: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the past (start of a new sequence)."""
+        self._log_alpha = None
+
+    def update(self, x_t: Any) -> list[np.ndarray]:
+        """Consume one frame (D,); returns one array (K_l,) per layer."""
+        x = np.asarray(x_t, dtype=float).ravel()
+        if x.shape != (self._D,):
+            raise ValueError(f"frame has {x.size} features, the model was trained on "
+                             f"{self._D}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("frame has a non-finite feature value")
+        z = ((x - self._mean) / self._scale)[None]
+        node = inference.node_potentials(self._params, self._layout, z)[0]
+        a = inference.forward_step(self._log_alpha, node, self._A)
+        self._log_alpha = a - inference.log_sum_exp(a, axis=None)
+        return [p[0] for p in layer_marginals(self._log_alpha[None], self._layout)]
 
 
 # ===================================================================== estimator
-class MultiLabelFLDCRF(FLDCRF):
+class MultiLabelFLDCRF(FLDCRFEstimator):
     """Multi-label FLDCRF: one label alphabet per layer, layers coupled by influence
-    potentials. ``FLDCRF(..., multilabel=True)`` builds one. Same settings and conventions
-    as :class:`pystanfldcrf.FLDCRF`; ``partition`` must be ``"full"`` (the multi-label Z is
-    over all joint states, which are exactly all label tuples) and ``grainsize`` is not
-    used.
+    potentials. A sibling of :class:`pystanfldcrf.FLDCRF` with the same settings,
+    methods and conventions, except: ``n_states`` defaults to 2; ``partition`` must be
+    ``"full"`` (the multi-label Z is over all joint states, which are exactly all label
+    tuples); ``grainsize`` is not used. Other settings are keyword arguments as for
+    :class:`pystanfldcrf.FLDCRF`.
 
     ``fit(X, Y, method="optimize")`` finds the penalised MAP with Stan's BFGS;
     ``method="sample"`` runs NUTS (see :mod:`pystanfldcrf.bayes`), after which
     ``predict_proba`` returns posterior means (and credible intervals on request).
     Fitted attributes: ``classes_`` (a list, one array of classes per layer),
     ``layout_`` (:class:`MultiLabelLayout`), ``params_``, ``mean_``/``scale_``,
-    ``fit_``, ``objective_``, ``converged_``; after sampling also ``idata_``,
-    ``diagnostics_`` and ``posterior_``.
+    ``fit_``, ``objective_``, ``converged_``, ``restarts_``; after sampling also
+    ``idata_``, ``diagnostics_`` and ``posterior_``. :meth:`online_filter` streams
+    per-layer probabilities; :meth:`save`/:meth:`load` use versioned JSON files.
     """
 
-    def __init__(self, n_layers: int = 2, n_states: int | list[int] = 2,
-                 partition: str = "full", sigma2: float | dict[str, float] = 1.0,
-                 standardize: bool = True, algorithm: str = "bfgs", n_restarts: int = 1,
-                 random_state: int | None = 0, layer_inputs: list[list[int]] | None = None,
-                 init_scale: float = 0.1, max_iter: int = 2000,
-                 tol_rel_grad: float | None = None, tol_rel_obj: float | None = None,
-                 grainsize: int | None = None, multilabel: bool = True) -> None:
-        if not multilabel:
-            raise ValueError("MultiLabelFLDCRF is the multilabel=True model; use FLDCRF")
-        super().__init__(n_layers=n_layers, n_states=n_states, partition=partition,
-                         sigma2=sigma2, standardize=standardize, algorithm=algorithm,
-                         n_restarts=n_restarts, random_state=random_state,
-                         layer_inputs=layer_inputs, init_scale=init_scale, max_iter=max_iter,
-                         tol_rel_grad=tol_rel_grad, tol_rel_obj=tol_rel_obj,
-                         grainsize=grainsize)
-        self.multilabel = True
+    _program = "fldcrf_multilabel"
+    _format = FORMAT
+    _kind = "multi-label FLDCRF"
+    _a_kind = "a multi-label FLDCRF"
 
-    # --------------------------------------------------------------- settings
-    def _check_settings(self) -> None:
+    def __init__(self, n_layers: int = 2, n_states: int | list[int] = 2,
+                 **settings: Any) -> None:
+        super().__init__(n_layers=n_layers, n_states=n_states, **settings)
+
+    # ----------------------------------------------------------- label hooks
+    def _check_partition(self) -> None:
         if self.partition != "full":
             raise ValueError(f"the multi-label model has one partition space, 'full'; got "
                              f"partition={self.partition!r}")
-        check_common_settings(self)
-        if int(self.n_layers) < 1:
-            raise ValueError(f"n_layers must be >= 1, got {self.n_layers}")
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
-        if int(self.n_restarts) < 1:
-            raise ValueError(f"n_restarts must be >= 1, got {self.n_restarts}")
-        if not (float(self.init_scale) > 0):
-            raise ValueError(f"init_scale must be > 0, got {self.init_scale}")
-        self._sigma2()
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "params_"):
-            raise RuntimeError("this multi-label FLDCRF is not fitted yet: call fit(X, Y) "
-                               "first")
+    def _label_sequences(self, y: Any, lengths: list[int]) -> list[np.ndarray]:
+        return as_multilabel_sequences(y, lengths, int(self.n_layers))
 
-    # ------------------------------------------------------------------ data
-    def _prepare_fit_data(self, X: Any, Y: Any, lengths: Any, sample_weight: Any = None
-                          ) -> tuple[Any, ...]:
-        seqs = as_sequences(X, lengths)
-        L = int(self.n_layers)
-        labels = as_multilabel_sequences(Y, seqs.lengths, L)
-        weights = check_sample_weight(sample_weight, len(seqs.sequences))
+    def _learn_classes(self, labels: list[np.ndarray]) -> list[np.ndarray]:
         allv = np.concatenate(labels)
         classes = []
-        for li in range(L):
+        for li in range(allv.shape[1]):
             c = np.unique(allv[:, li])
             if len(c) < 2:
                 raise ValueError(f"y column {li} (layer {li}) has {len(c)} distinct label(s) "
                                  f"({c.tolist()}); each layer needs at least 2")
             classes.append(c)
-        raw = np.concatenate(seqs.sequences)
-        if self.standardize:
-            mean, scale = weighted_standardization(seqs.sequences, weights)
-        else:
-            mean, scale = np.zeros(raw.shape[1]), np.ones(raw.shape[1])
-        xs = [(s - mean) / scale for s in seqs.sequences]
-        ys = [np.stack([np.searchsorted(classes[li], v[:, li]) for li in range(L)], axis=1)
-              for v in labels]
-        layout = MultiLabelLayout.build_multi([len(c) for c in classes], self.n_states,
-                                              raw.shape[1], self.layer_inputs)
-        return xs, ys, classes, mean, scale, layout
+        return classes
 
-    def _label_indices(self, Y: Any, lengths: list[int]) -> list[np.ndarray]:
+    def _encode(self, labels: list[np.ndarray], classes: list[np.ndarray]
+                ) -> list[np.ndarray]:
         out = []
-        for i, v in enumerate(as_multilabel_sequences(Y, lengths, self.layout_.n_layers)):
+        for i, v in enumerate(labels):
             cols = []
-            for li, cls in enumerate(self.classes_):
-                idx = np.clip(np.searchsorted(cls, v[:, li]), 0, len(cls) - 1)
-                bad = cls[idx] != v[:, li]
+            for li, cls in enumerate(classes):
+                idx, bad = encode_labels(v[:, li], cls)
                 if np.any(bad):
                     raise ValueError(f"y[{i}] column {li} has labels not seen in training: "
                                      f"{np.unique(v[bad, li]).tolist()} (known: "
@@ -368,142 +341,21 @@ class MultiLabelFLDCRF(FLDCRF):
             out.append(np.stack(cols, axis=1))
         return out
 
-    def _data_dict(self, xs: list[np.ndarray], ys: list[np.ndarray],
-                   layout: MultiLabelLayout, sample_weight: Any = None) -> dict[str, Any]:
-        sig = self._sigma2()
-        return {
-            "L": layout.n_layers,
-            "K": list(layout.n_labels),
-            "N": list(layout.n_states),
-            "D": layout.n_features,
-            "n_seq": len(xs),
-            "T": [len(x) for x in xs],
-            "F": int(sum(len(x) for x in xs)),
-            "X": np.concatenate(xs).tolist(),
-            "y": (np.concatenate(ys) + 1).astype(int).tolist(),
-            "n_inputs": [len(c) for c in layout.layer_inputs],
-            "inputs": [c + 1 for cols in layout.layer_inputs for c in cols],
-            "sigma2": [sig[g] for g in PARAM_GROUPS],
-            "seq_weight": check_sample_weight(sample_weight, len(xs)).tolist(),
-        }
+    def _build_layout(self, classes: list[np.ndarray], n_states: Any, n_layers: int,
+                      n_features: int, layer_inputs: Any) -> MultiLabelLayout:
+        return MultiLabelLayout.build_multi([len(c) for c in classes], n_states, n_features,
+                                            layer_inputs)
 
-    def stan_data(self, X: Any, Y: Any, lengths: Any = None,
-                  sample_weight: Any = None) -> dict[str, Any]:
-        """The exact (JSON-able) data dict of ``stan/fldcrf_multilabel.stan`` for (X, Y)."""
-        self._check_settings()
-        if hasattr(self, "params_"):
-            xs, _ = self._transform(X, lengths)
-            return self._data_dict(xs, self._label_indices(Y, [len(x) for x in xs]),
-                                   self.layout_, sample_weight)
-        xs, ys, _, _, _, layout = self._prepare_fit_data(X, Y, lengths, sample_weight)
-        return self._data_dict(xs, ys, layout, sample_weight)
+    def _program_data(self, layout: Layout, n_seq: int) -> dict[str, Any]:
+        return {"K": list(layout.n_labels)}
 
-    @staticmethod
-    def stan_program() -> Any:
-        from pystanfldcrf.toolchain import stan_dir
-        return stan_dir() / "fldcrf_multilabel.stan"
-
-    # ------------------------------------------------------------------- fit
-    def fit(self, X: Any, Y: Any, lengths: Any = None, method: str = "optimize", *,
-            sample_weight: Any = None, **sample_options: Any) -> MultiLabelFLDCRF:
-        """Fit to feature sequences X and per-frame label tuples Y ((T_i, L) each).
-
-        ``sample_weight``: one weight w_n >= 0 per sequence (objective sum_n w_n log
-        P(Y_n | x_n) - prior; default all 1).
-
-        ``method="optimize"``: penalised MAP with Stan's BFGS/L-BFGS (best of
-        ``n_restarts`` random starts). ``method="sample"``: NUTS; ``sample_options`` go to
-        :func:`pystanfldcrf.bayes.sample` (chains, iter_warmup, iter_sampling, seed, ...).
-        """
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-        if sample_options and method != "sample":
-            raise ValueError(f"options {sorted(sample_options)} are only used with "
-                             "method='sample'")
-        self._check_settings()
-        xs, ys, classes, mean, scale, layout = self._prepare_fit_data(X, Y, lengths,
-                                                                      sample_weight)
-        data = self._data_dict(xs, ys, layout, sample_weight)
-        from pystanfldcrf.toolchain import compile as compile_stan
-        model = compile_stan(self.stan_program())
-        self.classes_ = classes
-        self.n_features_in_ = layout.n_features
-        self.layout_ = layout
-        self.mean_, self.scale_ = mean, scale
-        self.posterior_ = None
-        if method == "sample":
-            from pystanfldcrf import bayes
-            bayes.fit_posterior(self, model, data, **sample_options)
-            return self
-        self._fit_map(model, data, layout)
-        return self
-
-    def _fit_map(self, model: Any, data: dict[str, Any], layout: MultiLabelLayout) -> None:
-        kwargs: dict[str, Any] = {}
-        if self.tol_rel_grad is not None:
-            kwargs["tol_rel_grad"] = float(self.tol_rel_grad)
-        if self.tol_rel_obj is not None:
-            kwargs["tol_rel_obj"] = float(self.tol_rel_obj)
-        runs = []
-        folder = tempfile.TemporaryDirectory(prefix="fldcrf-data-")
-        data = write_stan_data(data, folder.name)      # once for every start
-        for r, child in enumerate(np.random.SeedSequence(self.random_state)
-                                  .spawn(int(self.n_restarts))):
-            rng = np.random.default_rng(child)
-            init = layout.pack(layout.random_params(rng, float(self.init_scale)))
-            seed = int(rng.integers(1, 2**31 - 1))
-            t0 = time.perf_counter()
-            fit = model.optimize(data=data, inits=init, seed=seed, algorithm=self.algorithm,
-                                 iter=int(self.max_iter), jacobian=False, sig_figs=17,
-                                 require_converged=False, **kwargs)
-            converged, reason, n_iter, _ = _termination(fit.runset.stdout_files[0])
-            values = fit.stan_variables()
-            vectors = {g: np.atleast_1d(np.asarray(values.get(g, []), dtype=float)).ravel()
-                       for g in PARAM_GROUPS}
-            obj = float(fit.optimized_params_dict["lp__"])
-            log.info("multi-label FLDCRF start %d: objective %.6g, %s iterations, %.1f s: %s",
-                     r, obj, n_iter, time.perf_counter() - t0, reason)
-            runs.append({"objective": obj, "converged": converged, "reason": reason,
-                         "n_iter": n_iter, "fit": fit, "vectors": vectors, "seed": seed})
-        folder.cleanup()
-        best = max(runs, key=lambda run: run["objective"])
-        self.params_ = layout.unpack(best["vectors"])
-        self.fit_ = best["fit"]
-        self.objective_ = best["objective"]
-        self.converged_ = best["converged"]
-        self.termination_ = best["reason"]
-        self.n_iter_ = best["n_iter"]
-        if not self.converged_:
-            warnings.warn(f"multi-label FLDCRF optimizer did not converge: {self.termination_}",
-                          ConvergenceWarning, stacklevel=3)
-
-    # ------------------------------------------------------------- inference
-    def predict_proba(self, X: Any, lengths: Any = None, mode: str = "filter",
-                      interval: float | None = None) -> Any:
-        """Per-layer label probabilities: per sequence a list of L arrays (T_i, K_l).
-
-        ``mode="filter"``: P(y_{l,t} | x_1..x_t); ``"smooth"``: P(y_{l,t} | x_1..x_T). On
-        a sampled model these are posterior means; ``interval=0.9`` (sampled models
-        only) returns ``(mean, lower, upper)`` with equal-tailed credible bounds per frame.
-        """
-        xs, kind = self._transform(X, lengths)
-        out = self._proba(xs, mode, interval)
-        if interval is None:
-            return _restore_layers(out, kind)
-        return tuple(_restore_layers(part, kind) for part in out)
-
-    def _proba(self, xs: list[np.ndarray], mode: str, interval: float | None) -> Any:
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    def _proba_one(self, params: dict[str, Any], x: np.ndarray, mode: str
+                   ) -> list[np.ndarray]:
         fn = filter_proba if mode == "filter" else smooth_proba
-        if getattr(self, "posterior_", None) is not None:
-            mean, lo, hi = self.posterior_.proba(lambda p, x: fn(p, self.layout_, x), xs,
-                                                 interval)
-            return mean if interval is None else (mean, lo, hi)
-        if interval is not None:
-            raise ValueError("credible intervals need a sampled model (fit(..., "
-                             "method='sample'))")
-        return [fn(self.params_, self.layout_, x) for x in xs]
+        return fn(params, self.layout_, x)
+
+    def _restore_proba(self, per_seq: list[Any], kind: str) -> Any:
+        return _restore_layers(per_seq, kind)
 
     def _labels(self, idx: np.ndarray) -> np.ndarray:
         cols = [self.classes_[li][idx[:, li]] for li in range(len(self.classes_))]
@@ -512,57 +364,36 @@ class MultiLabelFLDCRF(FLDCRF):
             return np.stack(cols, axis=1)
         return np.stack([c.astype(object) for c in cols], axis=1)
 
-    def predict(self, X: Any, lengths: Any = None, mode: str = "filter") -> Any:
-        """Most probable label of every layer per frame: (T_i, L) per sequence."""
-        xs, kind = self._transform(X, lengths)
-        per_seq = self._proba(xs, mode, None)
-        out = [self._labels(np.stack([np.argmax(p, axis=-1) for p in layers], axis=1))
-               for layers in per_seq]
-        return _restore(out, kind)
+    def _labels_of(self, proba: list[np.ndarray]) -> np.ndarray:
+        return self._labels(np.stack([np.argmax(p, axis=-1) for p in proba], axis=1))
 
-    def decode(self, X: Any, lengths: Any = None) -> Any:
-        """Labels of the most probable joint hidden path (Viterbi at ``params_``; on a
-        sampled model ``params_`` is the highest-density draw)."""
-        xs, kind = self._transform(X, lengths)
-        out = [self._labels(viterbi(self.params_, self.layout_, x)[0]) for x in xs]
-        return _restore(out, kind)
+    def _decode_one(self, x: np.ndarray) -> np.ndarray:
+        return self._labels(viterbi(self.params_, self.layout_, x)[0])
 
-    def score(self, X: Any, Y: Any, lengths: Any = None) -> float:
-        """Joint conditional log-likelihood sum_n log P(y_n | x_n) in nats (no prior)."""
-        xs, _ = self._transform(X, lengths)
-        ys = self._label_indices(Y, [len(x) for x in xs])
-        return total_log_likelihood(self.params_, self.layout_, xs, ys)
+    def _log_likelihoods(self, xs: list[np.ndarray], ys: list[np.ndarray]) -> np.ndarray:
+        return np.array([log_likelihood(self.params_, self.layout_, x, y)
+                         for x, y in zip(xs, ys, strict=True)])
 
-    def get_params(self, deep: bool = True) -> dict[str, Any]:
-        keys = ["n_layers", "n_states", "partition", "sigma2", "standardize", "algorithm",
-                "n_restarts", "random_state", "layer_inputs", "init_scale", "max_iter",
-                "tol_rel_grad", "tol_rel_obj", "grainsize"]
-        return {**{k: getattr(self, k) for k in keys}, "multilabel": True}
+    def online_filter(self) -> MultiLabelStreamingFilter:
+        """A streaming filter: ``f.update(x_t)`` per raw frame -> one array (K_l,) per
+        layer (P(y_{l,t} | x_1..x_t)); ``f.reset()`` starts a new sequence."""
+        self._check_fitted()
+        return MultiLabelStreamingFilter(self.params_, self.layout_, mean=self.mean_,
+                                         scale=self.scale_)
 
-    def set_params(self, **params: Any) -> MultiLabelFLDCRF:
-        for k, v in params.items():
-            if k not in self.get_params() or (k == "multilabel" and not v):
-                raise ValueError(f"unknown or unsupported MultiLabelFLDCRF setting {k!r}")
-            if k != "multilabel":
-                setattr(self, k, v)
-        return self
+    def _classes_doc(self) -> dict[str, Any]:
+        return {"classes": [c.tolist() for c in self.classes_],
+                "classes_dtype": [c.dtype.str for c in self.classes_]}
 
-    def objective(self, X: Any, Y: Any, lengths: Any = None) -> float:
-        """The training objective at ``params_``: score - prior penalty."""
-        return self.score(X, Y, lengths) + inference.log_prior(self.params_, self._sigma2())
-
-    def online_filter(self) -> Any:
-        raise NotImplementedError("the streaming filter is single-label only; use "
-                                  "predict_proba(X, mode='filter') (exact and causal)")
-
-    def save(self, path: Any) -> None:
-        raise NotImplementedError("saving multi-label models is not implemented yet")
-
-    @classmethod
-    def load(cls, path: Any) -> MultiLabelFLDCRF:
-        raise NotImplementedError("loading multi-label models is not implemented yet")
-
-    def __repr__(self) -> str:
-        return (f"FLDCRF(n_layers={self.n_layers}, n_states={self.n_states}, multilabel=True, "
-                f"sigma2={self.sigma2!r}, algorithm={self.algorithm!r})")
-
+    def _classes_from_doc(self, doc: dict[str, Any]) -> list[np.ndarray]:
+        values, dtypes = doc["classes"], doc["classes_dtype"]
+        if (not isinstance(values, list) or not isinstance(dtypes, list)
+                or len(values) != len(dtypes) or len(values) != int(self.n_layers)):
+            raise ValueError(f"expected one list of labels per layer ({self.n_layers})")
+        classes = []
+        for li, (v, dt) in enumerate(zip(values, dtypes, strict=True)):
+            c = np.asarray(v, dtype=np.dtype(dt))
+            if c.ndim != 1 or len(c) < 2 or len(np.unique(c)) != len(c):
+                raise ValueError(f"layer {li}: expected at least 2 distinct labels")
+            classes.append(c)
+        return classes

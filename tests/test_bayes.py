@@ -150,7 +150,7 @@ def test_single_label_fldcrf_sampling_matches_map(tmp_path):
     # refitting with the optimizer drops the posterior: plain MAP predictions again
     est.fit(xs, ys)
     np.testing.assert_allclose(est.predict_proba(xs[:1])[0], ref_p[0], atol=1e-6)
-    with pytest.raises(RuntimeError, match="method='sample'"):
+    with pytest.raises(ValueError, match="credible intervals need a sampled model"):
         est.predict_proba(xs[:1], interval=0.9)
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pystanfldcrf import FLDCRF, inference
-from pystanfldcrf.model import ConvergenceWarning, _compiled_model
+from pystanfldcrf.model import ConvergenceWarning
 from pystanfldcrf.structure import PARAM_GROUPS
 
 
@@ -223,7 +223,8 @@ def test_stan_data_runs_the_executable_by_hand(tmp_path, data, ldcrf):
     (tmp_path / "data.json").write_text(json.dumps(ldcrf.stan_data(xs, ys)))
     (tmp_path / "init.json").write_text(json.dumps(run["init"]))
     out = tmp_path / "out.csv"
-    cmd = [str(_compiled_model().exe_file), "optimize", "algorithm=bfgs", "iter=2000", "jacobian=0",
+    cmd = [str(FLDCRF.compiled_program().exe_file), "optimize", "algorithm=bfgs", "iter=2000",
+           "jacobian=0",
            "data", f"file={tmp_path / 'data.json'}", f"init={tmp_path / 'init.json'}",
            "random", f"seed={run['seed']}", "output", f"file={out}", "sig_figs=17"]
     subprocess.run(cmd, check=True, capture_output=True, timeout=300)

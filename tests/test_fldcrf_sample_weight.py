@@ -19,8 +19,7 @@ pytestmark = pytest.mark.compiler
 
 @pytest.fixture(scope="module")
 def single_model():
-    from pystanfldcrf.model import _compiled_model
-    return _compiled_model()
+    return FLDCRF.compiled_program()
 
 
 @pytest.fixture(scope="module")

@@ -105,23 +105,119 @@ def test_input_errors(data):
         m.fit(xs[:2], [np.zeros_like(y) for y in ys[:2]])
     with pytest.raises(ValueError, match="label rows"):
         m.fit(xs[:2], [ys[0][:-1], ys[1]])
-    with pytest.raises(ValueError, match="method must be one of"):
+    with pytest.raises(ValueError, match="method must be 'optimize' or 'sample'"):
         m.fit(xs[:2], ys[:2], method="vb")
     with pytest.raises(RuntimeError, match="not fitted"):
         m.predict(xs[:1])
 
 
-def test_fldcrf_multilabel_true_builds_the_multilabel_model(data):
+def test_fldcrf_and_multilabel_fldcrf_are_siblings(data):
+    """FLDCRF(multilabel=True) no longer swaps classes behind the caller's back: it says
+    which class to use; MultiLabelFLDCRF has its own defaults and the full partition."""
     from pystanfldcrf import FLDCRF
+    from pystanfldcrf.estimator import FLDCRFEstimator
 
     (xs, ys), _ = data
-    m = FLDCRF(n_layers=2, n_states=1, multilabel=True, layer_inputs=[[0], [1]])
-    assert isinstance(m, MultiLabelFLDCRF) and isinstance(m, FLDCRF)
-    assert m.get_params()["multilabel"] is True
-    assert type(FLDCRF(n_layers=2, n_states=1)) is FLDCRF
+    with pytest.raises(TypeError, match="MultiLabelFLDCRF"):
+        FLDCRF(n_layers=2, n_states=1, multilabel=True)
+    m = MultiLabelFLDCRF(n_layers=2, n_states=1, layer_inputs=[[0], [1]])
+    assert isinstance(m, FLDCRFEstimator) and not isinstance(m, FLDCRF)
+    assert "multilabel" not in m.get_params()
+    assert MultiLabelFLDCRF().n_states == 2 and FLDCRF().n_states == 3
+    assert set(m.get_params()) == set(FLDCRF().get_params())
     m.fit(xs[:4], ys[:4])
     assert len(m.classes_) == 2 and m.predict(xs[:1])[0].shape == (len(xs[0]), 2)
     with pytest.raises(ValueError, match="one partition space"):
-        FLDCRF(n_layers=2, multilabel=True, partition="consistent").fit(xs[:2], ys[:2])
-    with pytest.raises(NotImplementedError):
-        m.online_filter()
+        MultiLabelFLDCRF(n_layers=2, partition="consistent").fit(xs[:2], ys[:2])
+
+
+def test_online_filter_equals_batch_filter_per_label(data, coupled):
+    _, (xt, _) = data
+    f = coupled.online_filter()
+    batch = coupled.predict_proba(xt[:3], mode="filter")
+    for x, per_label in zip(xt[:3], batch, strict=True):
+        f.reset()
+        online = [f.update(row) for row in x]
+        for li in range(2):
+            got = np.array([p[li] for p in online])
+            assert got.shape == per_label[li].shape == (len(x), 2)
+            np.testing.assert_allclose(got, per_label[li], rtol=0, atol=1e-12)
+    # the filter is causal: a frame's output does not depend on later frames
+    f.reset()
+    first = [f.update(row) for row in xt[0][:5]]
+    for li in range(2):
+        np.testing.assert_allclose(np.array([p[li] for p in first]), batch[0][li][:5],
+                                   rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="3 features, the model was trained on 2"):
+        f.update(np.zeros(3))
+    with pytest.raises(ValueError, match="non-finite"):
+        f.update(np.array([np.nan, 0.0]))
+    with pytest.raises(RuntimeError, match="not fitted"):
+        MultiLabelFLDCRF().online_filter()
+
+
+def test_save_load_round_trip(tmp_path, data, coupled):
+    import json
+
+    from pystanfldcrf import FLDCRF
+
+    (xs, ys), (xt, yt) = data
+    path = tmp_path / "ml.json"
+    coupled.save(path, metadata={"tasks": ["crossing", "braking"]})
+    doc = json.loads(path.read_text())
+    assert doc["format"] == "pystanfldcrf.MultiLabelFLDCRF" and doc["version"] == 1
+    m2 = MultiLabelFLDCRF.load(path)
+    assert m2.fit_ is None and m2.metadata_ == {"tasks": ["crossing", "braking"]}
+    assert m2.get_params() == coupled.get_params()
+    assert m2.layout_ == coupled.layout_
+    for mode in ("filter", "smooth"):
+        for a, b in zip(coupled.predict_proba(xt[:3], mode=mode),
+                        m2.predict_proba(xt[:3], mode=mode), strict=True):
+            for li in range(2):
+                np.testing.assert_array_equal(a[li], b[li])
+    for a, b in zip(coupled.decode(xt[:3]), m2.decode(xt[:3]), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert m2.score(xt, yt) == coupled.score(xt, yt)
+    assert m2.objective_ == coupled.objective_
+    # a loaded model streams like the fitted one
+    f1, f2 = coupled.online_filter(), m2.online_filter()
+    for row in xt[0][:8]:
+        for p, q in zip(f1.update(row), f2.update(row), strict=True):
+            np.testing.assert_array_equal(p, q)
+    # each class reads only its own files, and says which class reads the other's
+    with pytest.raises(ValueError, match="it is a MultiLabelFLDCRF model: use "
+                                         "MultiLabelFLDCRF.load"):
+        FLDCRF.load(path)
+    single = tmp_path / "single.json"
+    FLDCRF(n_layers=1, n_states=1).fit(xs[:4], [y[:, 0] for y in ys[:4]]).save(single)
+    with pytest.raises(ValueError, match="not a multi-label FLDCRF model file .*use "
+                                         "FLDCRF.load"):
+        MultiLabelFLDCRF.load(single)
+
+
+def test_save_load_string_labels_per_layer_and_damaged_files(tmp_path, data):
+    import json
+
+    (xs, ys), (xt, _) = data
+    names = [np.array(["stand", "walk"]), np.array([10, 20])]
+    ys_m = [np.stack([names[0][y[:, 0]], names[1][y[:, 1]].astype(str)], axis=1)
+            for y in ys[:6]]
+    m = MultiLabelFLDCRF(n_layers=2, n_states=1, layer_inputs=[[0], [1]]).fit(xs[:6], ys_m)
+    path = tmp_path / "m.json"
+    m.save(path)
+    m2 = MultiLabelFLDCRF.load(path)
+    assert [c.tolist() for c in m2.classes_] == [["stand", "walk"], ["10", "20"]]
+    np.testing.assert_array_equal(np.concatenate(m.predict(xt[:2])),
+                                  np.concatenate(m2.predict(xt[:2])))
+    doc = json.loads(path.read_text())
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({**doc, "classes": doc["classes"][:1]}))
+    with pytest.raises(ValueError, match="damaged multi-label FLDCRF model file: field "
+                                         "'classes': expected one list of labels per layer"):
+        MultiLabelFLDCRF.load(bad)
+    bad.write_text(json.dumps({k: v for k, v in doc.items() if k != "params"}))
+    with pytest.raises(ValueError, match="field 'params' is missing"):
+        MultiLabelFLDCRF.load(bad)
+    bad.write_text(path.read_text()[:200])
+    with pytest.raises(ValueError, match="not a multi-label FLDCRF model file \\(truncated"):
+        MultiLabelFLDCRF.load(bad)

@@ -221,7 +221,7 @@ class LSTMClassifier:
             self.mean_ = np.zeros(self.n_features_in_)
             self.scale_ = np.ones(self.n_features_in_)
 
-        from pystanfldcrf.model import check_sample_weight
+        from pystanfldcrf.estimator import check_sample_weight
 
         w = check_sample_weight(sample_weight, len(seqs))
         w = w / w.mean()

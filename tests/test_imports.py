@@ -1,0 +1,215 @@
+"""No import circle inside the package.
+
+Every module of the installed package is parsed with :mod:`ast` (``pystanfldcrf/`` and
+``features/``, which is installed as ``pystanfldcrf.features``) and the graph of its
+intra-package imports is built. What counts as an import of module A by module B:
+
+- ``import`` and ``from ... import`` statements anywhere in B: at module level and inside
+  functions, methods and ``try`` blocks alike (a lazy import that hides a loop is still a
+  loop: it runs as soon as the function does). Only ``if TYPE_CHECKING:`` blocks, which
+  never run, are left out.
+- ``importlib.import_module("pystanfldcrf....")`` with a literal module name.
+- ``from P import name`` counts as importing ``P.name`` when that is a module, else ``P``.
+- The implicit import of a parent package (``pystanfldcrf.x.y`` runs
+  ``pystanfldcrf/x/__init__.py`` first) is not an edge; an ``__init__`` that imports its
+  submodules is.
+
+Imports whose module name is computed at run time (the CLI's command table, the model
+families' ``"module:Class"`` registry) cannot be seen by a static check.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SOURCES = {"pystanfldcrf": ROOT / "pystanfldcrf", "pystanfldcrf.features": ROOT / "features"}
+
+#: Known loops outside the estimator core, one edge of each (importer, imported), left to
+#: the experiment-layer rework of issue 16. This set must only shrink:
+#: test_allowed_cycle_edges_are_still_needed fails once an edge is gone or no longer
+#: closes a loop, so a fixed loop has to be taken off the list.
+ALLOWED_CYCLE_EDGES: dict[tuple[str, str], str] = {
+    # jaad_features imports JAADSequence and PRED_AHEAD from jaad_sequences at module
+    # level; jaad_sequences imports approximate_camera back inside a function.
+    ("pystanfldcrf.datasets.jaad_sequences", "pystanfldcrf.datasets.jaad_features"):
+        "approximate_camera belongs where both modules can import it",
+}
+
+
+def _module_name(package: str, folder: Path, path: Path) -> str:
+    parts = list(path.relative_to(folder).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join([package, *parts])
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for package, folder in SOURCES.items():
+        for path in sorted(folder.rglob("*.py")):
+            out[_module_name(package, folder, path)] = path
+    return out
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _import_nodes(tree: ast.AST):
+    """Import statements and literal import_module calls, skipping TYPE_CHECKING blocks."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.If) and _is_type_checking(node.test):
+            stack.extend(node.orelse)
+            continue
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            yield node
+        elif (isinstance(node, ast.Call) and node.args
+              and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)
+              and ((isinstance(node.func, ast.Attribute) and node.func.attr == "import_module")
+                   or (isinstance(node.func, ast.Name) and node.func.id == "import_module"))):
+            yield node
+        stack.extend(ast.iter_child_nodes(node))
+
+
+def _resolve(importer: str, is_package: bool, level: int, module: str | None) -> str:
+    """The absolute module name of a (possibly relative) ``from`` import."""
+    if level == 0:
+        return module or ""
+    base = importer.split(".") if is_package else importer.split(".")[:-1]
+    if level > 1:
+        base = base[:-(level - 1)]
+    return ".".join(base + ([module] if module else []))
+
+
+def _target(name: str, modules: dict[str, Path]) -> str | None:
+    """The package module ``name`` runs: itself, or its closest enclosing package module."""
+    while name:
+        if name in modules:
+            return name
+        name = name.rpartition(".")[0]
+    return None
+
+
+def import_graph() -> dict[str, set[str]]:
+    modules = _modules()
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    for name, path in modules.items():
+        is_package = path.name == "__init__.py"
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in _import_nodes(tree):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = _resolve(name, is_package, node.level, node.module)
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base
+                           for a in node.names]
+            else:
+                targets = [node.args[0].value]
+            for t in targets:
+                if t.split(".")[0] != "pystanfldcrf":
+                    continue
+                mod = _target(t, modules)
+                if mod is not None and mod != name:
+                    graph[name].add(mod)
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import circle [a, b, ..., a] of ``graph``, or None when it has none."""
+    state: dict[str, int] = {}          # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt):] + [nxt]
+            if nxt not in state:
+                found = visit(nxt)
+                if found:
+                    return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for start in sorted(graph):
+        if start not in state:
+            found = visit(start)
+            if found:
+                return found
+    return None
+
+
+def _without(graph: dict[str, set[str]], edges) -> dict[str, set[str]]:
+    return {k: {v for v in vs if (k, v) not in edges} for k, vs in graph.items()}
+
+
+def _reaches(graph: dict[str, set[str]], start: str, goal: str) -> bool:
+    seen, stack = set(), [start]
+    while stack:
+        node = stack.pop()
+        if node == goal:
+            return True
+        if node not in seen:
+            seen.add(node)
+            stack.extend(graph.get(node, ()))
+    return False
+
+
+def test_the_package_has_no_import_circle():
+    graph = _without(import_graph(), ALLOWED_CYCLE_EDGES)
+    cycle = find_cycle(graph)
+    assert cycle is None, "import circle: " + " -> ".join(cycle or [])
+
+
+def test_allowed_cycle_edges_are_still_needed():
+    graph = import_graph()
+    for (a, b), why in ALLOWED_CYCLE_EDGES.items():
+        assert b in graph.get(a, set()), (
+            f"{a} no longer imports {b}: remove it from ALLOWED_CYCLE_EDGES ({why})")
+        assert _reaches(_without(graph, {(a, b)}), b, a), (
+            f"{a} -> {b} no longer closes a loop: remove it from ALLOWED_CYCLE_EDGES")
+
+
+# ------------------------------------------------------------ the checker itself
+def _write(root: Path, files: dict[str, str]) -> dict[str, Path]:
+    for rel, text in files.items():
+        p = root / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text)
+    return {"pystanfldcrf": root}
+
+
+@pytest.mark.parametrize("files, expected", [
+    ({"__init__.py": "", "a.py": "from pystanfldcrf import b\n", "b.py": "import math\n"},
+     None),
+    # a lazy import inside a function still closes the loop
+    ({"__init__.py": "", "a.py": "from . import b\n",
+      "b.py": "def f():\n    from pystanfldcrf.a import x\n    return x\n"},
+     ["pystanfldcrf.a", "pystanfldcrf.b", "pystanfldcrf.a"]),
+    # relative import two levels up, through a name of a module
+    ({"__init__.py": "", "a.py": "from .sub.c import y\n", "sub/__init__.py": "",
+      "sub/c.py": "from ..a import z\n"},
+     ["pystanfldcrf.a", "pystanfldcrf.sub.c", "pystanfldcrf.a"]),
+    # import_module with a literal name counts; TYPE_CHECKING blocks do not
+    ({"__init__.py": "", "a.py": "import importlib\nimportlib.import_module('pystanfldcrf.b')\n",
+      "b.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from . import a\n"},
+     None),
+    ({"__init__.py": "", "a.py": "import importlib\nimportlib.import_module('pystanfldcrf.b')\n",
+      "b.py": "try:\n    import pystanfldcrf.a\nexcept ImportError:\n    pass\n"},
+     ["pystanfldcrf.a", "pystanfldcrf.b", "pystanfldcrf.a"]),
+    # a name from a package's __init__ is an edge to the package
+    ({"__init__.py": "from .m import M\n", "m.py": "from pystanfldcrf import VERSION\n"},
+     ["pystanfldcrf", "pystanfldcrf.m", "pystanfldcrf"]),
+])
+def test_the_checker_finds_circles(tmp_path, monkeypatch, files, expected):
+    monkeypatch.setitem(globals(), "SOURCES", _write(tmp_path, files))
+    assert find_cycle(import_graph()) == expected
