@@ -35,6 +35,20 @@ Three measurements:
    age (10-frame bins of sampled frames since the track's first frame) and per-type window
    accuracies of the paper's construction and of the chosen one, beside the constant
    predictors and the training-label oracle.
+
+``--training`` (report: reports/jaad/training_design.md) is a later, separate selection on
+the inner CV only, for the systems' chosen features: how the training sequences are
+weighted (``frames``: every frame once, the paper's likelihood; ``sequences``: sequence n
+weighs mean(T) / T_n per frame, so long crossing segments no longer outweigh short standing
+ones and the label mix of first frames and of all frames agree; ``patterns``: the same,
+then the groups of sequences with the same first and last label, i.e. the four types, weigh
+the same in total, so the draw's 40 starting against 20 stopping sequences no longer
+teach the dynamics a net drift towards crossing; this third variant was added after the
+first two had been compared, on the inner CV only) x the transition prior
+variance (0.1, the present default; 0.01). Rule, fixed before the run: the variant with
+the smallest inner track-age spread (mean of crossing and standing) among those whose
+mean inner balanced accuracy is within 2 points of the best one; the paper's metric does
+not look at age, issue 13 does (predictions that follow the pedestrian, not the track).
 """
 
 from __future__ import annotations
@@ -57,7 +71,7 @@ from pystanfldcrf.datasets.jaad_features import (
     MOTION_ORIENTATION,
     approximate_camera,
 )
-from pystanfldcrf.datasets.jaad_report import JAAD_TRANSITION_SIGMA2
+from pystanfldcrf.datasets.jaad_report import JAAD_SEQUENCE_WEIGHTS, JAAD_TRANSITION_SIGMA2
 from pystanfldcrf.evaluation import (
     CROSSING,
     NOT_CROSSING,
@@ -71,6 +85,7 @@ from pystanfldcrf.evaluation import (
     nested_folds,
     window_table,
 )
+from pystanfldcrf.evaluation.families import training_weights
 from pystanfldcrf.features import EGO_COLUMNS, MOTION_COLUMNS, track_features
 from pystanfldcrf.machine import machine_description
 
@@ -94,8 +109,8 @@ def track_tables(seq, method: str, orientation: str, smooth: bool = True) -> pd.
                           method=method, orientation=orientation, smooth=smooth)
 
 
-def variant_features(tab: pd.DataFrame, seq) -> np.ndarray:
-    x = tab[MOTION_COLUMNS + EGO_COLUMNS].to_numpy(float)
+def variant_features(tab: pd.DataFrame, seq, inputs: str = "mtn+veh") -> np.ndarray:
+    x = tab[MOTION_COLUMNS + (EGO_COLUMNS if inputs == "mtn+veh" else [])].to_numpy(float)
     return x[seq.start:seq.stop]
 
 
@@ -114,25 +129,57 @@ def summary(sc: ScoredSequences, starts: dict[str, int]) -> dict:
             "ages": jr.track_age_accuracy(sc, starts)}
 
 
-def _fit_predict(args):
-    x_train, y_train, x_test, layers, states, transition = args
+def _fit(x_train, y_train, layers, states, transition, weighting="frames") -> FLDCRF:
     model = FLDCRF(n_layers=layers, n_states=states, standardize=True, random_state=0,
                    sigma2={"transition": transition})
+    weights = training_weights(weighting, y_train)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model.fit(x_train, y_train)
+        model.fit(x_train, y_train, sample_weight=weights)
+    return model
+
+
+def _fit_predict(args):
+    x_train, y_train, x_test, layers, states, transition, weighting = args
+    model = _fit(x_train, y_train, layers, states, transition, weighting)
     return [np.asarray(p) for p in model.predict_proba(x_test, mode="filter")]
 
 
-def predict_parts(seqs, X, parts, layers, states, jobs, transition: float = 1.0
-                  ) -> list[list[np.ndarray]]:
+def predict_parts(seqs, X, parts, layers, states, jobs, transition: float = 1.0,
+                  weighting: str = "frames") -> list[list[np.ndarray]]:
     """Fit on each (train, test) index pair and predict its test part."""
     tasks = [([X[i] for i in tr], [seqs[i].labels() for i in tr], [X[i] for i in te],
-              layers, states, transition) for tr, te in parts]
+              layers, states, transition, weighting) for tr, te in parts]
     if jobs > 1:
         with ProcessPoolExecutor(jobs) as ex:
             return list(ex.map(_fit_predict, tasks))
     return [_fit_predict(t) for t in tasks]
+
+
+def inner_summary(seqs, plan, preds, starts) -> dict:
+    """Scores of the inner-validation predictions ``preds`` (one list per inner part, in
+    the order of ``plan``'s outer folds and their inner parts): mean over the outer training
+    parts of the pooled balanced accuracy (six-window mean and per window) and of the
+    crossing / standing track-age spreads."""
+    per_outer = []
+    for o in range(len(plan)):
+        idx = [i for _, va in plan[o].inner for i in va]
+        proba = [p for k in range(len(plan[o].inner))
+                 for p in preds[o * len(plan[o].inner) + k]]
+        per_outer.append(summary(scored_of([seqs[i] for i in idx], proba), starts))
+    return {
+        "balanced": float(np.mean([np.mean([s["balanced"][w] for w in WINDOWS])
+                                   for s in per_outer])),
+        "balanced_windows": {w: float(np.mean([s["balanced"][w] for s in per_outer]))
+                             for w in WINDOWS},
+        "spread": {t: float(np.nanmean([jr.age_spread(s["ages"].get(t, {})) or np.nan
+                                        for s in per_outer]))
+                   for t in ("crossing", "standing")},
+        "ages": {t: {b: float(np.mean([s["ages"][t][b]["accuracy"] for s in per_outer
+                                       if b in s["ages"].get(t, {})]))
+                     for b in jr.AGE_BINS
+                     if any(b in s["ages"].get(t, {}) for s in per_outer)}
+                 for t in SEQUENCE_TYPES}}
 
 
 def drift_stats(seqs, tables: dict) -> dict:
@@ -222,6 +269,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("reports/jaad/diagnostics.md"))
     ap.add_argument("--dynamics", action="store_true",
                     help="only the FLDCRF dynamics check (one fit, no fold scoring), to --out")
+    ap.add_argument("--training", action="store_true",
+                    help="only the training-design selection (sequence weights x transition "
+                         "prior, inner CV) and its dynamics check, to --out")
+    ap.add_argument("--inputs", choices=("mtn+veh", "mtn"), default="mtn+veh",
+                    help="feature set of --training (default mtn+veh, the systems' final)")
     ap.add_argument("--drift-only", action="store_true",
                     help="only measurement 1 (no fitting), every type by track age, to --out")
     args = ap.parse_args(argv)
@@ -241,6 +293,8 @@ def main(argv: list[str] | None = None) -> int:
         return drift_only(args, seqs, t_start)
     if args.dynamics:
         return dynamics(args, seqs, plan, layers, states)
+    if args.training:
+        return training_design(args, seqs, plan, layers, states, starts, t_start)
     shared = shared_motion_stats(load_jaad(args.jaad), seqs)
     drift, inner, outer = {}, {}, {}
     features = {}
@@ -254,21 +308,8 @@ def main(argv: list[str] | None = None) -> int:
             X = features[(method, orientation)]
             t0 = time.perf_counter()
             preds = predict_parts(seqs, X, inner_parts, layers, states, args.jobs, transition)
-            per_outer = []
-            for o in range(len(plan)):
-                idx = [i for _, va in plan[o].inner for i in va]
-                proba = [p for k in range(len(plan[o].inner))
-                         for p in preds[o * len(plan[o].inner) + k]]
-                per_outer.append(summary(scored_of([seqs[i] for i in idx], proba), starts))
-            inner[name] = {
-                "balanced": float(np.mean([np.mean([s["balanced"][w] for w in WINDOWS])
-                                           for s in per_outer])),
-                "balanced_windows": {w: float(np.mean([s["balanced"][w] for s in per_outer]))
-                                     for w in WINDOWS},
-                "spread": {t: float(np.nanmean([jr.age_spread(s["ages"].get(t, {})) or np.nan
-                                                for s in per_outer]))
-                           for t in ("crossing", "standing")},
-                "key": (method, orientation, transition)}
+            inner[name] = dict(inner_summary(seqs, plan, preds, starts),
+                               key=(method, orientation, transition))
             print(f"{name}: inner balanced {inner[name]['balanced']:.1f} "
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     chosen = max(inner, key=lambda n: inner[n]["balanced"])
@@ -303,6 +344,94 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+TRAINING_WEIGHTS = ("frames", "sequences", "patterns")
+TRAINING_TRANSITIONS = (0.1, 0.01)
+#: balanced-accuracy tolerance (points) of the training-design rule (see the docstring)
+TRAINING_TOLERANCE = 2.0
+CONSTANT_FRAMES = [0, 1, 2, 5, 10, 20, 30, 45, 60, 90]
+
+
+def constant_input_curve(model: FLDCRF) -> np.ndarray:
+    """P(crossing) at CONSTANT_FRAMES when every frame is the training mean."""
+    crossing = list(model.classes_).index(CROSSING)
+    p = model.predict_proba([np.tile(model.mean_, (max(CONSTANT_FRAMES) + 1, 1))],
+                            mode="filter")[0]
+    return p[CONSTANT_FRAMES, crossing]
+
+
+def training_design(args, seqs, plan, layers, states, starts, t_start) -> int:
+    """``--training``: sequence weights x transition prior on the inner CV (module doc)."""
+    inner_parts = [(tr, va) for fold in plan for tr, va in fold.inner]
+    tables = {s.id: track_tables(s, MOTION_METHOD, MOTION_ORIENTATION) for s in seqs}
+    X = [variant_features(tables[s.id], s, args.inputs) for s in seqs]
+    results, curves = {}, {}
+    tr0 = plan[0].train
+    for weighting in TRAINING_WEIGHTS:
+        for transition in TRAINING_TRANSITIONS:
+            key = (weighting, transition)
+            t0 = time.perf_counter()
+            preds = predict_parts(seqs, X, inner_parts, layers, states, args.jobs, transition,
+                                  weighting)
+            results[key] = inner_summary(seqs, plan, preds, starts)
+            curves[key] = constant_input_curve(_fit(
+                [X[i] for i in tr0], [seqs[i].labels() for i in tr0], layers, states,
+                transition, weighting))
+            print(f"{key}: inner balanced {results[key]['balanced']:.1f}, spread "
+                  f"{results[key]['spread']} ({time.perf_counter() - t0:.0f} s)",
+                  file=sys.stderr)
+    best = max(r["balanced"] for r in results.values())
+    eligible = [k for k, r in results.items() if r["balanced"] >= best - TRAINING_TOLERANCE]
+    chosen = min(eligible, key=lambda k: np.mean(list(results[k]["spread"].values())))
+    wall = time.perf_counter() - t_start
+    y0 = [seqs[i].labels() for i in tr0]
+    first = float(np.mean([lab[0] == CROSSING for lab in y0]) * 100)
+    share = float(np.mean(np.concatenate(y0) == CROSSING) * 100)
+    lines = ["# JAAD: how the FLDCRF is trained (inner-CV selection)", "",
+             f"Command: `.venv/bin/python benchmarks/jaad_diagnostics.py --training --setting "
+             f"{args.setting} --inputs {args.inputs} --jobs {args.jobs} --out {args.out}` "
+             f"({wall / 60:.1f} min). "
+             f"Machine: {machine_description()}.", "",
+             "``--training`` " + " ".join(
+                 (__doc__ or "").split("``--training``", 1)[1].split("\n\n")[0].split()),
+             "",
+             f"FLDCRF {layers}/{states}, features {MOTION_METHOD}/{MOTION_ORIENTATION} "
+             f"({args.inputs}), the paper draw and folds of `pystanfldcrf reproduce jaad`; "
+             "balanced accuracy = mean of the four types' accuracies, pooled over each outer "
+             "training part's inner validation parts, then averaged over the 5 outer training "
+             "parts; age spread = max - min accuracy over the track-age bins with >= 30 "
+             "frames. Outer test parts are not used.", "",
+             "| sequence weights | transition prior | " + " | ".join(WINDOWS)
+             + " | mean | age spread crossing | age spread standing |"
+             + " P(crossing) on a constant input, frames " + ", ".join(
+                 str(f) for f in CONSTANT_FRAMES) + " |",
+             "|" + "---|" * (len(WINDOWS) + 6)]
+    for key, r in results.items():
+        mark = " **(chosen)**" if key == chosen else ""
+        lines.append(f"| {key[0]}{mark} | {key[1]:g} | " + " | ".join(
+            f"{r['balanced_windows'][w]:.1f}" for w in WINDOWS) + f" | {r['balanced']:.1f} | "
+            f"{r['spread']['crossing']:.1f} | {r['spread']['standing']:.1f} | "
+            + " ".join(f"{v:.2f}" for v in curves[key]) + " |")
+    lines += ["", "Inner-validation accuracy (%) per 10-frame bin of track age (mean over the "
+              "outer training parts; all bins, also those with < 30 frames):", "",
+              "| sequence weights | transition prior | type | " + " | ".join(jr.AGE_BINS)
+              + " |", "|" + "---|" * (len(jr.AGE_BINS) + 3)]
+    for key, r in results.items():
+        for typ, bins in r["ages"].items():
+            lines.append(f"| {key[0]} | {key[1]:g} | {typ} | " + " | ".join(
+                f"{bins[b]:.0f}" if b in bins else "-" for b in jr.AGE_BINS) + " |")
+    lines += ["", f"Best mean balanced accuracy {best:.1f}; within {TRAINING_TOLERANCE:g} "
+              f"points: {', '.join(f'{k[0]}/{k[1]:g}' for k in eligible)}. Chosen: "
+              f"**sequence weights {chosen[0]}, transition prior {chosen[1]:g}**. The constant-"
+              f"input curve is one fit on the first outer training part ({len(tr0)} sequences; "
+              f"crossing: {first:.0f} % of first frames, {share:.0f} % of all frames).", ""]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".md.tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(args.out)
+    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
+    return 0
+
+
 def dynamics(args, seqs, plan, layers, states) -> int:
     """``--dynamics``: what the fitted FLDCRF does with an input that never changes.
 
@@ -314,11 +443,7 @@ def dynamics(args, seqs, plan, layers, states) -> int:
     tables = {seqs[i].id: track_tables(seqs[i], MOTION_METHOD, MOTION_ORIENTATION) for i in tr}
     X = [variant_features(tables[seqs[i].id], seqs[i]) for i in tr]
     y = [seqs[i].labels() for i in tr]
-    model = FLDCRF(n_layers=layers, n_states=states, standardize=True, random_state=0,
-                   sigma2={"transition": JAAD_TRANSITION_SIGMA2})
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model.fit(X, y)
+    model = _fit(X, y, layers, states, JAAD_TRANSITION_SIGMA2, JAAD_SEQUENCE_WEIGHTS)
     crossing = list(model.classes_).index(CROSSING)
     frames = [0, 1, 2, 5, 10, 20, 30, 45, 60, 90]
     p = model.predict_proba([np.tile(model.mean_, (max(frames) + 1, 1))], mode="filter")[0]
@@ -329,7 +454,8 @@ def dynamics(args, seqs, plan, layers, states) -> int:
              f"{args.setting} --out {args.out}`. Machine: {machine_description()}.", "",
              " ".join((dynamics.__doc__ or "").split("\n\n", 1)[1].split()), "",
              f"FLDCRF {layers}/{states}, features {MOTION_METHOD}/{MOTION_ORIENTATION} + veh, "
-             f"transition prior variance {JAAD_TRANSITION_SIGMA2:g}; training part: "
+             f"transition prior variance {JAAD_TRANSITION_SIGMA2:g}, sequence weights "
+             f"{JAAD_SEQUENCE_WEIGHTS}; training part: "
              f"{len(tr)} sequences, {sum(len(v) for v in y)} frames. Training labels "
              f"crossing: {first:.0f} % of the sequences' first frames, {share:.0f} % of all "
              "frames.", ""]
@@ -346,9 +472,12 @@ def dynamics(args, seqs, plan, layers, states) -> int:
               + " | ".join(f"{p[f, crossing]:.2f}" for f in frames) + " |", "",
               "The model has no start potential (docs/fldcrf-model.md: b acts at every "
               "frame, A from the second on), so the first frame's label mix and the "
-              "frames' label mix are both carried by b and A: when they differ, as here, the "
+              "frames' label mix are both carried by b and A: when they differ, the "
               "filtered probability drifts with the time since the sequence's start whatever "
-              "the input, and on JAAD every sequence starts near its track's start.", ""]
+              "the input, and on JAAD every sequence starts near its track's start. Here "
+              f"P(crossing) changes by {p[90, crossing] - p[0, crossing]:+.2f} over the "
+              "first 90 frames (with the paper's frame weights and prior 0.1: 0.34 -> 0.79, "
+              "reports/jaad/training_design.md).", ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(".md.tmp")
     tmp.write_text("\n".join(lines))

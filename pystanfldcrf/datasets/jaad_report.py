@@ -83,9 +83,12 @@ PAPER_NUMBERS: dict[str, dict[str, dict[str, float]]] = {
         "stand_start": dict(zip(_W, (33.59, 34.46, 37.05, 42.05, 54.55, 66.36), strict=True)),
         "cross_stop": dict(zip(_W, (75.87, 76.79, 77.40, 78.46, 83.93, 87.50), strict=True))},
 }
-#: prior variance of the FLDCRF transition weights on JAAD (the other groups keep 1.0),
-#: chosen with the motion features on the inner cross-validation (reports/jaad/diagnostics.md)
-JAAD_TRANSITION_SIGMA2 = 0.1
+#: prior variance of the FLDCRF transition weights on JAAD (the other groups keep 1.0) and
+#: the weighting of the training sequences (:data:`..evaluation.families.SEQUENCE_WEIGHTS`),
+#: chosen on the inner cross-validation only: the features and 0.1 first
+#: (reports/jaad/diagnostics.md), then weights x prior (reports/jaad/training_design.md)
+JAAD_TRANSITION_SIGMA2 = 0.01
+JAAD_SEQUENCE_WEIGHTS = "patterns"
 DEFAULT_SYSTEMS = {"fldcrf": ("mtn", "mtn+veh", "mtn+veh+sta"), "lstm": ("mtn", "mtn+veh")}
 
 
@@ -140,9 +143,11 @@ def run_system(prep: PreparedSequences, model: str, feature_set: str, *, jobs: i
 
 def default_family_kwargs(model: str) -> dict:
     """Constructor arguments of a model family on JAAD: FLDCRF gets the transition prior
-    :data:`JAAD_TRANSITION_SIGMA2`; other families their defaults."""
+    :data:`JAAD_TRANSITION_SIGMA2` and :data:`JAAD_SEQUENCE_WEIGHTS`; other families their
+    defaults."""
     if model == "fldcrf":
-        return {"sigma2": {"transition": JAAD_TRANSITION_SIGMA2}}
+        return {"sigma2": {"transition": JAAD_TRANSITION_SIGMA2},
+                "sequence_weights": JAAD_SEQUENCE_WEIGHTS}
     return {}
 
 
@@ -566,6 +571,16 @@ def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds, reference
               "training parts, over the paper's appendix-B construction (`method=\"paper\"`, "
               "kept in the library) and the library's prior, because those follow the age "
               "of the track rather than the pedestrian: see [diagnostics.md](diagnostics.md).",
+              "",
+              f"Training sequences weighted `{JAAD_SEQUENCE_WEIGHTS}` (beyond the paper, FLDCRF "
+              "only; the LSTM keeps the paper's unweighted loss): "
+              + ("every group of sequences with the same first and last label (the four "
+                 "types) weighs the same in total, each sequence equally within its group, "
+                 "so the draw's 40 starting against 20 stopping sequences do not teach the "
+                 "filter a drift towards crossing with the track's age"
+                 if JAAD_SEQUENCE_WEIGHTS == "patterns" else "see `FLDCRFFamily`")
+              + "; chosen with the transition prior on the inner cross-validation: see "
+              "[training_design.md](training_design.md).",
               "",
               "## Protocol", "",
               *(["**Selection by the balanced score (per-type mean accuracy over the mt "

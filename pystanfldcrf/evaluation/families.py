@@ -29,18 +29,69 @@ FLDCRF_GRID: list[tuple[int, int]] = [(1, 1), (1, 2), (1, 3), (1, 4), (1, 5), (1
 FLDCRF_QUICK_GRID: list[tuple[int, int]] = [(1, 1), (1, 2)]
 
 
+#: the ways FLDCRFFamily can weight its training sequences
+SEQUENCE_WEIGHTS = ("frames", "sequences", "patterns")
+
+
+def equal_sequence_weights(lengths) -> np.ndarray:
+    """Per-sequence weights mean(T) / T_n: each sequence's frames together weigh mean(T),
+    the weights' frame total stays sum(T_n) (so the prior keeps its relative strength)."""
+    t = np.asarray(lengths, dtype=float)
+    if t.ndim != 1 or t.size == 0 or np.any(t <= 0):
+        raise ValueError(f"lengths must be positive sequence lengths, got {lengths!r}")
+    return t.mean() / t
+
+
+def label_pattern_weights(labels) -> np.ndarray:
+    """Per-sequence weights that give every label pattern (first label, last label) the same
+    total: equal_sequence_weights, times n / (number of patterns x sequences of n's pattern).
+
+    On JAAD the patterns are the four sequence types (crossing, stopping, starting,
+    standing), so label changes in both directions weigh the same and the filter's
+    dynamics learn no net drift from a draw with more starting than stopping sequences."""
+    patterns = [(int(np.asarray(y)[0]), int(np.asarray(y)[-1])) for y in labels]
+    if not patterns:
+        raise ValueError("labels: no sequences")
+    counts = {p: patterns.count(p) for p in set(patterns)}
+    share = np.array([len(patterns) / (len(counts) * counts[p]) for p in patterns])
+    return equal_sequence_weights([len(y) for y in labels]) * share
+
+
+def training_weights(scheme: str, labels) -> np.ndarray | None:
+    """The per-sequence weights of ``scheme`` (one of SEQUENCE_WEIGHTS; None = all 1)."""
+    if scheme == "frames":
+        return None
+    if scheme == "sequences":
+        return equal_sequence_weights([len(y) for y in labels])
+    if scheme == "patterns":
+        return label_pattern_weights(labels)
+    raise ValueError(f"sequence_weights must be one of {SEQUENCE_WEIGHTS}, got {scheme!r}")
+
+
 class FLDCRFFamily:
     """FLDCRF (pystanfldcrf.FLDCRF) as a model family: one variant ("final") per fit.
 
     Settings are {"n_layers": L, "n_states": N}; the other estimator options are fixed by
     the constructor (defaults: the paper's full partition space, sigma2=1, standardised
     inputs, BFGS, one restart).
+
+    ``sequence_weights``: "frames" (the paper's conditional log-likelihood: every frame
+    counts once), "sequences" (beyond the paper: sequence n of T_n frames gets the weight
+    mean(T) / T_n, so every sequence counts as much as any other and the total weight is
+    still the number of frames; see :func:`equal_sequence_weights`) or "patterns" (beyond
+    the paper: the same, then every group of sequences with the same first and last label
+    weighs the same in total; see :func:`label_pattern_weights`).
     """
 
     name = "fldcrf"
 
     def __init__(self, partition: str = "full", sigma2: float = 1.0, n_restarts: int = 1,
-                 algorithm: str = "bfgs", **estimator_kwargs) -> None:
+                 algorithm: str = "bfgs", sequence_weights: str = "frames",
+                 **estimator_kwargs) -> None:
+        if sequence_weights not in SEQUENCE_WEIGHTS:
+            raise ValueError(f"sequence_weights must be one of {SEQUENCE_WEIGHTS}, got "
+                             f"{sequence_weights!r}")
+        self.sequence_weights = sequence_weights
         self.partition = partition
         self.sigma2 = sigma2
         self.n_restarts = n_restarts
@@ -66,8 +117,9 @@ class FLDCRFFamily:
                        partition=self.partition, sigma2=self.sigma2, standardize=True,
                        algorithm=self.algorithm, n_restarts=self.n_restarts,
                        random_state=int(seed), **self.estimator_kwargs)
+        weights = training_weights(self.sequence_weights, y_train)
         t0 = time.perf_counter()
-        model.fit(X_train, y_train)
+        model.fit(X_train, y_train, sample_weight=weights)
         faults.point("fit")
         t1 = time.perf_counter()
         proba = model.predict_proba(X_eval, mode="filter")
