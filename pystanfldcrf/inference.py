@@ -19,7 +19,7 @@ Inputs ``x`` are the model's (already standardised) feature arrays ``(T, D)``; l
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -120,28 +120,27 @@ def _clamp(node: np.ndarray, layout: Layout, y: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------ factored steps
-def _transition_step(log_alpha: np.ndarray, transitions: Sequence[np.ndarray]) -> np.ndarray:
-    """LSE_i [log_alpha(..., i) + sum_l A_l(i_l, j_l)], one layer at a time."""
+def _layer_by_layer(a: np.ndarray, transitions: Sequence[np.ndarray],
+                    step: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+    """Apply ``step(a, A_l)`` to the axis of layer l (moved last), for l = 1..L."""
     L = len(transitions)
-    a = log_alpha
     for li, A in enumerate(transitions):
         ax = li - L
-        a = np.moveaxis(a, ax, -1)
-        a = _lse(a[..., :, None] + A, axis=-2)   # sum over the from-state of layer l
-        a = np.moveaxis(a, -1, ax)
+        a = np.moveaxis(step(np.moveaxis(a, ax, -1), A), -1, ax)
     return a
+
+
+def _transition_step(log_alpha: np.ndarray, transitions: Sequence[np.ndarray]) -> np.ndarray:
+    """LSE_i [log_alpha(..., i) + sum_l A_l(i_l, j_l)], one layer at a time."""
+    # sum over the from-state of layer l
+    return _layer_by_layer(log_alpha, transitions,
+                           lambda a, A: _lse(a[..., :, None] + A, axis=-2))
 
 
 def _backward_step(v: np.ndarray, transitions: Sequence[np.ndarray]) -> np.ndarray:
     """LSE_j [sum_l A_l(i_l, j_l) + v(..., j)], one layer at a time."""
-    L = len(transitions)
-    a = v
-    for li, A in enumerate(transitions):
-        ax = li - L
-        a = np.moveaxis(a, ax, -1)
-        a = _lse(A + a[..., None, :], axis=-1)   # sum over the to-state of layer l
-        a = np.moveaxis(a, -1, ax)
-    return a
+    # sum over the to-state of layer l
+    return _layer_by_layer(v, transitions, lambda a, A: _lse(A + a[..., None, :], axis=-1))
 
 
 def _max_step(score: np.ndarray, transitions: Sequence[np.ndarray]

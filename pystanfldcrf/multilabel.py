@@ -29,7 +29,7 @@ import numpy as np
 
 from pystanfldcrf import inference
 from pystanfldcrf.estimator import FLDCRFEstimator, encode_labels
-from pystanfldcrf.sequences import restore_container
+from pystanfldcrf.sequences import as_multilabel_sequences, restore_container
 from pystanfldcrf.structure import Layout
 
 __all__ = [
@@ -198,39 +198,6 @@ def viterbi(params: dict[str, Any], layout: MultiLabelLayout, x: np.ndarray
     states = np.stack(np.unravel_index(path, layout.sizes), axis=-1).astype(np.int64)
     labels = states // np.asarray(layout.n_states)[None, :]
     return labels, states
-
-
-# ===================================================================== labels
-def as_multilabel_sequences(Y: Any, lengths: list[int], n_layers: int, name: str = "y"
-                            ) -> list[np.ndarray]:
-    """Per-frame label tuples: a list of (T_i, L) arrays or one (sum T_i, L) array."""
-    if Y is None:
-        raise ValueError(f"{name} (per-frame labels, one column per layer) is required")
-    if isinstance(Y, (list, tuple)) and len(Y) > 0 and np.ndim(Y[0]) == 2:
-        if len(Y) != len(lengths):
-            raise ValueError(f"{name} has {len(Y)} label sequences but X has {len(lengths)} "
-                             "sequences")
-        parts = [np.asarray(v) for v in Y]
-        names = [f"{name}[{i}]" for i in range(len(parts))]
-    else:
-        arr = np.asarray(Y)
-        if arr.ndim != 2:
-            raise ValueError(f"{name} must be (frames, {n_layers}) labels per sequence (one "
-                             f"column per layer), got shape {arr.shape}")
-        if len(arr) != sum(lengths):
-            raise ValueError(f"{name} has {len(arr)} label rows but X has {sum(lengths)} "
-                             "frames")
-        parts = np.split(arr, np.cumsum(lengths)[:-1])
-        names = [f"{name}[{i}]" for i in range(len(parts))]
-    for v, t, nm in zip(parts, lengths, names, strict=True):
-        if v.ndim != 2 or v.shape[1] != n_layers:
-            raise ValueError(f"{nm} must have shape (frames, {n_layers}) (one label column per "
-                             f"layer), got {v.shape}")
-        if len(v) != t:
-            raise ValueError(f"{nm} has {len(v)} label rows but the sequence has {t} frames")
-        if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
-            raise ValueError(f"{nm} contains a non-finite label")
-    return parts
 
 
 def _restore_layers(per_seq: list[list[np.ndarray]], kind: str) -> Any:

@@ -19,6 +19,7 @@ __all__ = [
     "SequenceInput",
     "as_sequences",
     "as_label_sequences",
+    "as_multilabel_sequences",
     "check_lengths",
     "restore_container",
     "concatenate",
@@ -142,6 +143,18 @@ def _as_label_vector(v: Any, name: str) -> np.ndarray:
     return arr
 
 
+def _one_per_sequence(y: Any, lengths: Sequence[int], ndim: int, name: str) -> bool:
+    """Whether ``y`` is a list/tuple of per-sequence label arrays of ``ndim`` dimensions
+    (ValueError when their number is not the number of sequences); else it is one array
+    over all frames."""
+    if not (isinstance(y, (list, tuple)) and len(y) > 0 and np.ndim(y[0]) == ndim):
+        return False
+    if len(y) != len(lengths):
+        raise ValueError(f"{name} has {len(y)} label sequences but X has {len(lengths)} "
+                         "sequences")
+    return True
+
+
 def as_label_sequences(y: Any, lengths: Sequence[int], *, name: str = "y") -> list[np.ndarray]:
     """Split/validate per-frame labels to match sequences of the given lengths.
 
@@ -149,10 +162,7 @@ def as_label_sequences(y: Any, lengths: Sequence[int], *, name: str = "y") -> li
     """
     if y is None:
         raise ValueError(f"{name} (per-frame labels) is required")
-    if isinstance(y, (list, tuple)) and len(y) > 0 and np.ndim(y[0]) == 1:
-        if len(y) != len(lengths):
-            raise ValueError(f"{name} has {len(y)} label sequences but X has {len(lengths)} "
-                             "sequences")
+    if _one_per_sequence(y, lengths, 1, name):
         out = []
         for i, (v, t) in enumerate(zip(y, lengths, strict=True)):
             arr = _as_label_vector(v, f"{name}[{i}]")
@@ -168,6 +178,35 @@ def as_label_sequences(y: Any, lengths: Sequence[int], *, name: str = "y") -> li
     if len(arr) != total:
         raise ValueError(f"{name} has {len(arr)} labels but X has {total} frames")
     return list(np.split(arr, np.cumsum(lengths)[:-1]))
+
+
+def as_multilabel_sequences(Y: Any, lengths: Sequence[int], n_layers: int, name: str = "y"
+                            ) -> list[np.ndarray]:
+    """Per-frame label tuples: a list of (T_i, L) arrays or one (sum T_i, L) array."""
+    if Y is None:
+        raise ValueError(f"{name} (per-frame labels, one column per layer) is required")
+    if _one_per_sequence(Y, lengths, 2, name):
+        parts = [np.asarray(v) for v in Y]
+        names = [f"{name}[{i}]" for i in range(len(parts))]
+    else:
+        arr = np.asarray(Y)
+        if arr.ndim != 2:
+            raise ValueError(f"{name} must be (frames, {n_layers}) labels per sequence (one "
+                             f"column per layer), got shape {arr.shape}")
+        if len(arr) != sum(lengths):
+            raise ValueError(f"{name} has {len(arr)} label rows but X has {sum(lengths)} "
+                             "frames")
+        parts = np.split(arr, np.cumsum(lengths)[:-1])
+        names = [f"{name}[{i}]" for i in range(len(parts))]
+    for v, t, nm in zip(parts, lengths, names, strict=True):
+        if v.ndim != 2 or v.shape[1] != n_layers:
+            raise ValueError(f"{nm} must have shape (frames, {n_layers}) (one label column per "
+                             f"layer), got {v.shape}")
+        if len(v) != t:
+            raise ValueError(f"{nm} has {len(v)} label rows but the sequence has {t} frames")
+        if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
+            raise ValueError(f"{nm} contains a non-finite label")
+    return parts
 
 
 def concatenate(seqs: Sequence[np.ndarray]) -> np.ndarray:
