@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import platform
-from pathlib import Path
 
 import cv2
 import numpy as np
+
+from pystanfldcrf import atomic
 
 from .camera import Camera
 from .depth import DepthLines
@@ -223,11 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-o", "--output", required=True, help="markdown report to write")
     args = parser.parse_args(argv)
     text = report()
-    path = Path(args.output)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    path = atomic.write_text(args.output, text, make_parents=True)
     logger.info("wrote %s", path)
     return 0
 

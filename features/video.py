@@ -34,6 +34,8 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from pystanfldcrf.atomic import atomic_path
+
 from .camera import Camera
 from .depth import DepthLines
 from .flow import flow_speeds
@@ -229,12 +231,5 @@ def video_features(
 
 def write_csv_atomic(table: pd.DataFrame, path: str | os.PathLike) -> None:
     """Write ``table`` to ``path`` through a temporary file in the same folder."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_path(path, make_parents=True) as tmp:
         table.to_csv(tmp, index=False)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
