@@ -40,6 +40,7 @@ __all__ = [
     "SETTINGS",
     "ConvergenceWarning",
     "FLDCRFEstimator",
+    "SettingError",
     "check_sample_weight",
     "compiled_program",
     "encode_labels",
@@ -63,6 +64,15 @@ _FORMATS: dict[str, str] = {}      # model file format -> estimator class name
 
 class ConvergenceWarning(UserWarning):
     """The optimizer stopped without its convergence test passing."""
+
+
+class SettingError(ValueError):
+    """A constructor setting is invalid; ``setting`` names it (e.g. ``"n_restarts"``), so a
+    caller with other names for the settings (the CLI's options) can say which it means."""
+
+    def __init__(self, setting: str, message: str) -> None:
+        super().__init__(message)
+        self.setting = setting
 
 
 # ------------------------------------------------------------------- checks
@@ -104,12 +114,15 @@ def weighted_standardization(sequences: list[np.ndarray], weights: np.ndarray
     return mean, np.where(scale > 0, scale, 1.0)
 
 
-def _check_int(value: Any, name: str, minimum: int = 1) -> None:
-    """ValueError naming ``name`` unless ``value`` is an integer >= ``minimum``."""
-    integral = (isinstance(value, (int, np.integer)) and not isinstance(value, bool)) or (
+def _is_integral(value: Any) -> bool:
+    return (isinstance(value, (int, np.integer)) and not isinstance(value, bool)) or (
         isinstance(value, float) and value.is_integer())
-    if not integral or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _check_int(value: Any, name: str, minimum: int = 1) -> None:
+    """SettingError naming ``name`` unless ``value`` is an integer >= ``minimum``."""
+    if not _is_integral(value) or value < minimum:
+        raise SettingError(name, f"{name} must be an integer >= {minimum}, got {value!r}")
 
 
 def _is_positive_finite(value: Any) -> bool:
@@ -200,10 +213,12 @@ class FLDCRFEstimator:
 
     # ================================================================ settings
     def check_settings(self) -> None:
-        """Check the constructor settings (ValueError naming the setting). :meth:`fit`,
-        :meth:`stan_data` and :meth:`load` run it; data-dependent checks (layer inputs
-        against the number of features, labels) happen in :meth:`fit`."""
+        """Check the constructor settings (:class:`SettingError`, a ValueError naming the
+        setting). :meth:`fit`, :meth:`stan_data` and :meth:`load` run it; data-dependent
+        checks (layer input columns against the number of features, labels) happen in
+        :meth:`fit`."""
         _check_int(self.n_layers, "n_layers")
+        self._check_sizes()
         _check_int(self.n_restarts, "n_restarts")
         _check_int(self.max_iter, "max_iter")
         if self.grainsize is not None:
@@ -211,15 +226,41 @@ class FLDCRFEstimator:
         for name in ("tol_rel_grad", "tol_rel_obj"):
             value = getattr(self, name)
             if value is not None and not _is_positive_finite(value):
-                raise ValueError(f"{name} must be a positive finite number (None: Stan's "
-                                 f"default), got {value!r}")
+                raise SettingError(name, f"{name} must be a positive finite number (None: "
+                                   f"Stan's default), got {value!r}")
         if not _is_positive_finite(self.init_scale):
-            raise ValueError(f"init_scale must be a positive finite number, got "
-                             f"{self.init_scale!r}")
+            raise SettingError("init_scale", f"init_scale must be a positive finite number, "
+                               f"got {self.init_scale!r}")
         if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
-        self._check_partition()
+            raise SettingError("algorithm", f"algorithm must be one of {ALGORITHMS}, got "
+                               f"{self.algorithm!r}")
+        try:
+            self._check_partition()
+        except ValueError as exc:
+            raise SettingError("partition", str(exc)) from None
         self._sigma2()
+
+    def _check_sizes(self) -> None:
+        """n_states (one number or one per layer, each >= 1) and the number of
+        layer_inputs entries against n_layers."""
+        states = self.n_states
+        values = [states] if np.ndim(states) == 0 else list(np.ravel(states))
+        if not values or not all(_is_integral(v) for v in values):
+            raise SettingError("n_states", f"n_states must be an integer >= 1 or a list of "
+                               f"them (one per layer), got {states!r}")
+        try:
+            Layout.build(2, states, int(self.n_layers), 1)
+        except ValueError as exc:
+            raise SettingError("n_states", str(exc)) from None
+        if self.layer_inputs is not None:
+            try:
+                n = len(self.layer_inputs)
+            except TypeError:
+                raise SettingError("layer_inputs", "layer_inputs must be a list of column "
+                                   "lists, one per layer") from None
+            if n != int(self.n_layers):
+                raise SettingError("layer_inputs", f"layer_inputs has {n} entries but "
+                                   f"n_layers={int(self.n_layers)}")
 
     def _check_partition(self) -> None:
         """Label hook: ValueError unless ``partition`` is one the model supports."""
@@ -230,8 +271,8 @@ class FLDCRFEstimator:
         if isinstance(self.sigma2, dict):
             unknown = set(self.sigma2) - set(PARAM_GROUPS)
             if unknown:
-                raise ValueError(f"sigma2 has unknown parameter groups {sorted(unknown)}; "
-                                 f"known: {list(PARAM_GROUPS)}")
+                raise SettingError("sigma2", f"sigma2 has unknown parameter groups "
+                                   f"{sorted(unknown)}; known: {list(PARAM_GROUPS)}")
             raw = {g: self.sigma2.get(g, 1.0) for g in PARAM_GROUPS}
         else:
             raw = {g: self.sigma2 for g in PARAM_GROUPS}
@@ -240,11 +281,12 @@ class FLDCRFEstimator:
             try:
                 out[g] = float(v)
             except (TypeError, ValueError):
-                raise ValueError(f"sigma2[{g!r}] must be a positive finite number, got "
-                                 f"{v!r}") from None
+                raise SettingError("sigma2", f"sigma2[{g!r}] must be a positive finite "
+                                   f"number, got {v!r}") from None
         for g, v in out.items():
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"sigma2[{g!r}] must be a positive finite number, got {v}")
+                raise SettingError("sigma2", f"sigma2[{g!r}] must be a positive finite "
+                                   f"number, got {v}")
         return out
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:

@@ -221,3 +221,18 @@ def test_save_load_string_labels_per_layer_and_damaged_files(tmp_path, data):
     bad.write_text(path.read_text()[:200])
     with pytest.raises(ValueError, match="not a multi-label FLDCRF model file \\(truncated"):
         MultiLabelFLDCRF.load(bad)
+
+
+def test_weighted_score_and_objective(data, coupled):
+    """score/objective take sample_weight like FLDCRF's: sum_n w_n log P(y_n | x_n)."""
+    _, (xt, yt) = data
+    per_seq = [coupled.score([x], [y]) for x, y in zip(xt[:4], yt[:4], strict=True)]
+    w = [2.0, 0.0, 1.0, 0.5]
+    assert coupled.score(xt[:4], yt[:4], sample_weight=w) == pytest.approx(
+        float(np.dot(w, per_seq)), rel=1e-12)
+    prior = coupled.objective(xt[:4], yt[:4]) - coupled.score(xt[:4], yt[:4])
+    assert coupled.objective(xt[:4], yt[:4], sample_weight=w) == pytest.approx(
+        float(np.dot(w, per_seq)) + prior, rel=1e-12)
+    assert prior < 0
+    with pytest.raises(ValueError, match="one weight per sequence"):
+        coupled.score(xt[:4], yt[:4], sample_weight=[1.0])
