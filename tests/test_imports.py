@@ -21,6 +21,8 @@ families' ``"module:Class"`` registry) cannot be seen by a static check.
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -177,6 +179,19 @@ def test_allowed_cycle_edges_are_still_needed():
             f"{a} no longer imports {b}: remove it from ALLOWED_CYCLE_EDGES ({why})")
         assert _reaches(_without(graph, {(a, b)}), b, a), (
             f"{a} -> {b} no longer closes a loop: remove it from ALLOWED_CYCLE_EDGES")
+
+
+def test_every_module_imports_and_the_cli_starts():
+    """Each module of the package imports (in one fresh interpreter, in name order; the
+    ``__main__`` script runs as ``python -m pystanfldcrf`` instead)."""
+    names = sorted(n for n in _modules() if not n.endswith(".__main__"))
+    code = "import importlib, sys\nfor n in sys.argv[1:]:\n    importlib.import_module(n)\n"
+    proc = subprocess.run([sys.executable, "-c", code, *names], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = subprocess.run([sys.executable, "-m", "pystanfldcrf", "--help"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "usage: pystanfldcrf" in proc.stdout, proc.stderr
 
 
 # ------------------------------------------------------------ the checker itself
