@@ -8,7 +8,8 @@ pred_ahead horizon (1.33 s). Figures are written atomically (temporary file + os
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 
 import matplotlib
@@ -59,54 +60,58 @@ def _decorate(ax, typ: str, ylabel: str, xlim: tuple[float, float] | None) -> No
     ax.grid(alpha=0.3)
 
 
+def _kept(curve: dict, keep: list[int], key: str) -> list:
+    return [curve[key][i] for i in keep]
+
+
+def _curve_panels(systems: dict[str, dict], path, types: Sequence[str], title: str,
+                  ylabel: str, ylim: tuple[float, float], xlim: tuple[float, float] | None,
+                  min_n: int, draw: Callable[..., None]) -> Path:
+    """One panel per sequence type, ``draw(ax, system, pick)`` per system with a curve for
+    that type, where ``pick(key)`` is the curve's ``key`` values at the points that have
+    at least ``min_n`` sequences."""
+    types = [t for t in types if any(t in c for c in systems.values())]
+    fig, axes = _axes(max(1, len(types)), title)
+    for ax, typ in zip(axes, types, strict=False):
+        for name, cv in systems.items():
+            c = cv.get(typ)
+            if not c:
+                continue
+            keep = [i for i, n in enumerate(c["n"]) if n >= min_n]
+            draw(ax, name, partial(_kept, c, keep))
+        ax.set_ylim(*ylim)
+        _decorate(ax, typ, ylabel, xlim)
+        ax.legend(fontsize=7)
+    for ax in axes[len(types):]:
+        ax.set_visible(False)
+    return _save(fig, path)
+
+
 def plot_accuracy(systems: dict[str, dict], path, types: Sequence[str] = SEQUENCE_TYPES,
                   xlim: tuple[float, float] | None = (3.0, -1.5), min_n: int = 1) -> Path:
     """Accuracy (%) vs time before the event, one panel per type, one line per system.
 
     systems: {system name: curves dict of :func:`.metrics.curves`}.
     """
-    types = [t for t in types if any(t in c for c in systems.values())]
-    fig, axes = _axes(max(1, len(types)), "Accuracy vs time before the event")
-    for ax, typ in zip(axes, types, strict=False):
-        for name, cv in systems.items():
-            c = cv.get(typ)
-            if not c:
-                continue
-            keep = [i for i, n in enumerate(c["n"]) if n >= min_n]
-            ax.plot([c["time_before_s"][i] for i in keep], [c["accuracy"][i] for i in keep],
-                    label=name)
-        ax.set_ylim(-2, 102)
-        _decorate(ax, typ, "accuracy (%)", xlim)
-        ax.legend(fontsize=7)
-    for ax in axes[len(types):]:
-        ax.set_visible(False)
-    return _save(fig, path)
+    def draw(ax, name, pick):
+        ax.plot(pick("time_before_s"), pick("accuracy"), label=name)
+
+    return _curve_panels(systems, path, types, "Accuracy vs time before the event",
+                         "accuracy (%)", (-2, 102), xlim, min_n, draw)
 
 
 def plot_probability(systems: dict[str, dict], path, types: Sequence[str] = SEQUENCE_TYPES,
                      xlim: tuple[float, float] | None = (3.0, -1.5), min_n: int = 1) -> Path:
     """Mean stopping probability P(not-crossing) +- one std vs time, per type and system."""
-    types = [t for t in types if any(t in c for c in systems.values())]
-    fig, axes = _axes(max(1, len(types)), "Stopping probability (mean +- std) vs time")
-    for ax, typ in zip(axes, types, strict=False):
-        for name, cv in systems.items():
-            c = cv.get(typ)
-            if not c:
-                continue
-            keep = [i for i, n in enumerate(c["n"]) if n >= min_n]
-            x = [c["time_before_s"][i] for i in keep]
-            m = [c["p_stop_mean"][i] for i in keep]
-            s = [c["p_stop_std"][i] for i in keep]
-            (line,) = ax.plot(x, m, label=name)
-            ax.fill_between(x, [a - b for a, b in zip(m, s, strict=True)],
-                            [a + b for a, b in zip(m, s, strict=True)],
-                            color=line.get_color(), alpha=0.15)
-        ax.set_ylim(-0.05, 1.05)
-        _decorate(ax, typ, "P(not-crossing)", xlim)
-        ax.legend(fontsize=7)
-    for ax in axes[len(types):]:
-        ax.set_visible(False)
-    return _save(fig, path)
+    def draw(ax, name, pick):
+        x, m, s = pick("time_before_s"), pick("p_stop_mean"), pick("p_stop_std")
+        (line,) = ax.plot(x, m, label=name)
+        ax.fill_between(x, [a - b for a, b in zip(m, s, strict=True)],
+                        [a + b for a, b in zip(m, s, strict=True)],
+                        color=line.get_color(), alpha=0.15)
+
+    return _curve_panels(systems, path, types, "Stopping probability (mean +- std) vs time",
+                         "P(not-crossing)", (-0.05, 1.05), xlim, min_n, draw)
 
 
 def failed_sequences(table: pd.DataFrame, window: str = "0-(-1)") -> list[str]:
