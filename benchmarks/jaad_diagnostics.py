@@ -65,13 +65,6 @@ import numpy as np
 import pandas as pd
 
 from pystanfldcrf import FLDCRF
-from pystanfldcrf.datasets import jaad_report as jr
-from pystanfldcrf.datasets.jaad_features import (
-    MOTION_METHOD,
-    MOTION_ORIENTATION,
-    approximate_camera,
-)
-from pystanfldcrf.datasets.jaad_report import JAAD_SEQUENCE_WEIGHTS, JAAD_TRANSITION_SIGMA2
 from pystanfldcrf.evaluation import (
     CROSSING,
     NOT_CROSSING,
@@ -87,6 +80,10 @@ from pystanfldcrf.evaluation import (
 )
 from pystanfldcrf.evaluation.families import training_weights
 from pystanfldcrf.features import EGO_COLUMNS, MOTION_COLUMNS, track_features
+from pystanfldcrf.jaad import report as jr
+from pystanfldcrf.jaad.camera import approximate_camera
+from pystanfldcrf.jaad.features import MOTION_METHOD, MOTION_ORIENTATION
+from pystanfldcrf.jaad.report import JAAD_SEQUENCE_WEIGHTS, JAAD_TRANSITION_SIGMA2
 from pystanfldcrf.machine import machine_description
 
 FEATURES = [("paper", "signed"), ("pinhole", "signed"), ("scaled", "signed"),
@@ -287,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     inner_parts = [(tr, va) for fold in plan for tr, va in fold.inner]
     outer_parts = [(fold.train, fold.test) for fold in plan]
 
-    from pystanfldcrf.datasets.jaad import load_jaad
+    from pystanfldcrf.jaad.loader import load_jaad
 
     if args.drift_only:
         return drift_only(args, seqs, t_start)
@@ -582,7 +579,7 @@ def report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs, 
             _f(r["balanced_windows"][w]) for w in WINDOWS) + f" | {_f(r['balanced'])} | "
             f"{_f(r['spread']['crossing'])} | {_f(r['spread']['standing'])} |")
     lines += ["", f"Chosen: **{chosen}**. The systems' default "
-              "(`pystanfldcrf.datasets.jaad_features.MOTION_METHOD` / `MOTION_ORIENTATION`) "
+              "(`pystanfldcrf.jaad.features.MOTION_METHOD` / `MOTION_ORIENTATION`) "
               f"is **{current}**" + ("." if current == chosen else
                                     " - NOT the chosen one: update the default."), "",
               f"## 3. Outer test (FLDCRF {layers}/{states}, mtn+veh; for the report only)", "",

@@ -19,8 +19,6 @@ import time
 from pathlib import Path
 
 from pystanfldcrf.baselines.lstm import LSTM_GRID, LSTMClassifier
-from pystanfldcrf.datasets import jaad_report as jr
-from pystanfldcrf.datasets.jaad_features import cv_data
 from pystanfldcrf.evaluation import (
     ScoredSequences,
     aligned_table,
@@ -28,6 +26,8 @@ from pystanfldcrf.evaluation import (
     nested_folds,
     window_table,
 )
+from pystanfldcrf.jaad import report as jr
+from pystanfldcrf.jaad.features import cv_data
 
 
 def main(argv: list[str] | None = None) -> int:

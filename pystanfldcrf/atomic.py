@@ -4,7 +4,7 @@ never half of it.
 
 The temporary file is named ``.NAME.XXXXXXXX.tmp`` (NAME the target's file name), the name
 ``--resume`` recognises as left behind by a killed run
-(:func:`pystanfldcrf.datasets.jaad_runs.remove_stale_temporaries`). When the writer raises,
+(:func:`pystanfldcrf.evaluation.records.remove_stale_temporaries`). When the writer raises,
 the temporary file is removed and the target is left as it was. The finished file gets the
 permissions of a normal new file under the current umask (``tempfile.mkstemp`` makes 0600).
 

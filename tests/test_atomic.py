@@ -12,7 +12,7 @@ import sys
 import pytest
 
 from pystanfldcrf import atomic
-from pystanfldcrf.datasets.jaad_runs import remove_stale_temporaries
+from pystanfldcrf.evaluation.records import remove_stale_temporaries
 
 
 class Boom(Exception):

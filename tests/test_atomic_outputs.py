@@ -8,8 +8,8 @@ import tempfile
 import matplotlib.pyplot as plt
 import pytest
 
-from pystanfldcrf.datasets.jaad_runs import remove_stale_temporaries
 from pystanfldcrf.evaluation import plots
+from pystanfldcrf.evaluation.records import remove_stale_temporaries
 
 
 @pytest.fixture

@@ -20,7 +20,7 @@ from pystanfldcrf.benchmark.samples import (
     track_windows,
 )
 from pystanfldcrf.cli import main
-from pystanfldcrf.datasets.jaad import load_jaad
+from pystanfldcrf.jaad.loader import load_jaad
 
 N = 150          # frames per clip
 CROSS_AT = 120   # crossing_point of the crossing pedestrians

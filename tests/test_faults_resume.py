@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from test_jaad_loader import write_jaad
 
-from pystanfldcrf.datasets import jaad_runs
+from pystanfldcrf.evaluation import records as jaad_runs
 from pystanfldcrf.evaluation.metrics import ScoredSequences
 
 #: results.json keys that differ between two uninterrupted runs (times, dates, the command

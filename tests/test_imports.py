@@ -30,16 +30,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = {"pystanfldcrf": ROOT / "pystanfldcrf", "pystanfldcrf.features": ROOT / "features"}
 
-#: Known loops outside the estimator core, one edge of each (importer, imported), left to
-#: the experiment-layer rework of issue 16. This set must only shrink:
+#: Known loops, one edge of each (importer, imported), with the reason. Empty since the
+#: JAAD experiment became one package (issue 16); this set must only shrink:
 #: test_allowed_cycle_edges_are_still_needed fails once an edge is gone or no longer
 #: closes a loop, so a fixed loop has to be taken off the list.
-ALLOWED_CYCLE_EDGES: dict[tuple[str, str], str] = {
-    # jaad_features imports JAADSequence and PRED_AHEAD from jaad_sequences at module
-    # level; jaad_sequences imports approximate_camera back inside a function.
-    ("pystanfldcrf.datasets.jaad_sequences", "pystanfldcrf.datasets.jaad_features"):
-        "approximate_camera belongs where both modules can import it",
-}
+ALLOWED_CYCLE_EDGES: dict[tuple[str, str], str] = {}
 
 
 def _module_name(package: str, folder: Path, path: Path) -> str:

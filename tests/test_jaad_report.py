@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pystanfldcrf.datasets import jaad_report as jr
 from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING, ScoredSequences
 from pystanfldcrf.evaluation.results import scored_entry
+from pystanfldcrf.jaad import report as jr
 
 
 def onehot(labels) -> np.ndarray:

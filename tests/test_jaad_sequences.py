@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from test_jaad_loader import typed_track, write_jaad, write_video
 
-from pystanfldcrf.datasets import jaad_sequences as R
-from pystanfldcrf.datasets.jaad import load_jaad
-from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING
+from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING, training_labels
+from pystanfldcrf.jaad import rules as R
+from pystanfldcrf.jaad.loader import load_jaad
 
 W, S, C, N = "walking", "standing", "crossing", "not-crossing"
 
@@ -49,14 +49,14 @@ def test_event_types():
 
 
 def test_training_labels_with_pred_ahead():
-    lab = R.training_labels("stopping", 60, 40, pred_ahead=20)
+    lab = training_labels("stopping", 60, 40, pred_ahead=20)
     assert (lab[:20] == CROSSING).all() and (lab[20:] == NOT_CROSSING).all()
-    lab = R.training_labels("starting", 60, 40)
+    lab = training_labels("starting", 60, 40, pred_ahead=R.PRED_AHEAD)
     assert (lab[:20] == NOT_CROSSING).all() and (lab[20:] == CROSSING).all()
-    assert (R.training_labels("crossing", 10, 5) == CROSSING).all()
-    assert (R.training_labels("standing", 10, 5) == NOT_CROSSING).all()
+    assert (training_labels("crossing", 10, 5, 20) == CROSSING).all()
+    assert (training_labels("standing", 10, 5, 20) == NOT_CROSSING).all()
     with pytest.raises(ValueError, match="unknown sequence type"):
-        R.training_labels("jogging", 10, 5)
+        training_labels("jogging", 10, 5, 20)
 
 
 def test_ego_speed_imputation_and_critical_point():

@@ -6,9 +6,9 @@
   computed from the 16 observed frames of each sample *only* - nothing before the window
   and nothing after it (the Kalman smoother runs on the window), so our systems observe
   exactly what the benchmark's do. The camera is the approximate JAAD camera of
-  :mod:`..datasets.jaad_features`; the ego labels are the clip's velocity labels with
+  :mod:`..jaad.camera`; the ego labels are the clip's velocity labels with
   decelerating / accelerating frames imputed from the nearest labelled frame of the clip
-  (:func:`..datasets.jaad_sequences.clip_ego_velocity`). The motion fit spans
+  (:func:`..jaad.rules.clip_ego_velocity`). The motion fit spans
   :data:`MOTION_TAU` = 10 frames (1/3 s at 30 fps).
 
 Computing our features takes tens of milliseconds per sample; :func:`sample_features`
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ..datasets.jaad import JAADAnnotations
+from ..jaad.loader import JAADAnnotations
 from .samples import BenchmarkSamples, benchmark_inputs
 
 logger = logging.getLogger(__name__)
@@ -43,7 +43,7 @@ def _window_features(boxes: np.ndarray, frames: np.ndarray, ego: list, size: tup
                      ) -> tuple[np.ndarray, list[str]]:
     from pystanfldcrf.features import feature_columns, track_features
 
-    from ..datasets.jaad_features import approximate_camera
+    from ..jaad.camera import approximate_camera
 
     table = track_features(boxes, camera=approximate_camera(*size), ego_labels=ego,
                            frame_ids=frames, tau=MOTION_TAU)
@@ -62,7 +62,7 @@ def feature_chunk(boxes: np.ndarray, frames: np.ndarray, egos: list[list], sizes
 
 
 def _ego_labels(ann: JAADAnnotations) -> dict[str, dict[int, Any]]:
-    from ..datasets.jaad_sequences import clip_ego_velocity
+    from ..jaad.rules import clip_ego_velocity
 
     return {str(v): clip_ego_velocity(g).to_dict() for v, g in ann.vehicle.groupby("video")}
 

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from ..datasets.jaad import load_jaad
 from ..evaluation.executors import FitExecutor, InlineExecutor
+from ..jaad.loader import load_jaad
 from .inputs import INPUT_SETS, our_features, select_inputs
 from .metrics import benchmark_metrics, roc_auc
 from .models import get_model

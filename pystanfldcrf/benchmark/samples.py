@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..datasets.jaad import JAADAnnotations
+from ..jaad.loader import JAADAnnotations
 
 logger = logging.getLogger(__name__)
 

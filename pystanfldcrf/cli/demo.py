@@ -112,7 +112,7 @@ def run(args) -> int:
               f"{w['crossing']['2-0']:.1f} % (2-0 s) [{how}]", flush=True)
 
     if args.resume:
-        from ..datasets.jaad_runs import remove_stale_temporaries
+        from ..evaluation.records import remove_stale_temporaries
         for stale in remove_stale_temporaries(out):
             print(f"removed {stale} (left by an interrupted run)")
     try:

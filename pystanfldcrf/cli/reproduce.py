@@ -79,8 +79,8 @@ def with_executor(run):
 def run_jaad(args) -> int:
     from tqdm import tqdm
 
-    from ..datasets import jaad_report as jr
-    from ..datasets import jaad_runs as jr_runs
+    from ..evaluation import records as jr_runs
+    from ..jaad import report as jr
 
     if args.jobs < 1:
         print("error: --jobs must be at least 1", file=sys.stderr)

@@ -17,9 +17,16 @@ type           behaviour                                          appropriate cl
 ``starting``   standing, then walking and crossing                 ``CROSSING``
 ``standing``   standing and not crossing throughout                ``NOT_CROSSING``
 =============  =================================================  =================
+
+Training labels (:func:`training_labels`, JAAD and the simulated experiment alike): the
+appropriate class throughout for crossing and standing; for stopping and starting the
+label before the change until ``pred_ahead`` frames before the event, the appropriate
+class from there on (the paper trains to anticipate the event by ``pred_ahead``).
 """
 
 from __future__ import annotations
+
+import numpy as np
 
 NOT_CROSSING: int = 0
 CROSSING: int = 1
@@ -53,3 +60,19 @@ def appropriate_class(seq_type: str) -> int:
         raise ValueError(
             f"unknown sequence type {seq_type!r}; expected one of {SEQUENCE_TYPES}"
         ) from None
+
+
+def training_labels(seq_type: str, n_frames: int, event: int, pred_ahead: int) -> np.ndarray:
+    """Per-frame training labels of a sequence of ``n_frames`` with its event at frame
+    ``event`` (see the module docstring)."""
+    t = np.arange(n_frames)
+    if seq_type == "crossing":
+        return np.full(n_frames, CROSSING)
+    if seq_type == "standing":
+        return np.full(n_frames, NOT_CROSSING)
+    switch = event - pred_ahead
+    if seq_type == "stopping":
+        return np.where(t < switch, CROSSING, NOT_CROSSING)
+    if seq_type == "starting":
+        return np.where(t < switch, NOT_CROSSING, CROSSING)
+    raise ValueError(f"unknown sequence type {seq_type!r}; expected one of {SEQUENCE_TYPES}")

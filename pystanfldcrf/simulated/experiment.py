@@ -12,7 +12,7 @@ One code path for both entry points:
   ``pystanfldcrf demo`` stays within a few minutes.
 
 Each system's results and outer-test predictions are written to ``OUT/systems/`` as soon
-as it finishes (:mod:`pystanfldcrf.datasets.jaad_runs` records, fingerprinted by the
+as it finishes (:mod:`pystanfldcrf.evaluation.records`, fingerprinted by the
 protocol, the family's grid and a hash of the feature data), so ``resume=True`` reuses
 finished systems and a long run can be made in pieces; the nested protocol also keeps
 every single fit in the build cache (:mod:`.fitcache`, keyed by its exact inputs), so a
@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from ..datasets.jaad_runs import fingerprint, load_record, record_path, save_record
-from ..datasets.jaad_sequences import training_labels
 from ..evaluation import CVData, get_family, run_nested_cv, system_entry, system_name
+from ..evaluation.labels import training_labels
 from ..evaluation.metrics import ScoredSequences
+from ..evaluation.records import fingerprint, load_record, record_path, save_record
 from ..features import feature_columns
 from ..simulate import SimulationConfig
 from .fitcache import CachedFamily

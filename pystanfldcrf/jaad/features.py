@@ -1,9 +1,6 @@
 """JAAD systems: per-frame features of JAAD sequences through pystanfldcrf.features.
 
-JAAD gives no camera matrix. As the paper did, an approximate pinhole camera is used:
-principal point at the image centre, square pixels, horizontal field of view
-:data:`HFOV_DEG` = 60 degrees (typical of the dashboard cameras JAAD was recorded with):
-fx = fy = (width / 2) / tan(30 deg) = 1662.8 px at 1920x1080, 1108.5 px at 1280x720.
+Boxes are placed in the world through the approximate camera of :mod:`.camera`.
 
 Features are computed on the whole sampled track (15 fps) and then cut to the sequence,
 so the motion window has history at the sequence start:
@@ -24,27 +21,17 @@ Systems (:data:`JAAD_SYSTEMS`): "mtn", "mtn+veh" (the paper's final system) and
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pandas as pd
 
 from ..evaluation.protocol import CVData
-from .jaad_sequences import PRED_AHEAD, JAADSequence
+from .camera import approximate_camera
+from .rules import PRED_AHEAD, JAADSequence
 
-HFOV_DEG = 60.0
 #: the JAAD systems' motion features (``track_features(method=..., orientation=...)``)
 MOTION_METHOD = "scaled"
 MOTION_ORIENTATION = "signed"
 JAAD_SYSTEMS: tuple[str, ...] = ("mtn", "mtn+veh", "mtn+veh+sta")
-
-
-def approximate_camera(width: int, height: int):
-    """The approximate JAAD camera as a pystanfldcrf.features.Camera."""
-    from pystanfldcrf.features import Camera
-
-    f = (width / 2.0) / math.tan(math.radians(HFOV_DEG) / 2.0)
-    return Camera(fx=f, fy=f, cx=width / 2.0, cy=height / 2.0)
 
 
 def track_table(seq: JAADSequence, method: str | None = None,

@@ -33,6 +33,7 @@ from ..evaluation.metrics import (
     window_table,
 )
 from ..evaluation.protocol import NestedCVResult, run_nested_cv
+from ..evaluation.records import fingerprint
 from ..evaluation.results import (
     file_mode,
     scored_entry,
@@ -41,17 +42,16 @@ from ..evaluation.results import (
     write_results,
 )
 from ..machine import machine_description
-from . import jaad_sequences as rules
-from .jaad import load_jaad
-from .jaad_features import (
-    HFOV_DEG,
+from . import rules
+from .camera import HFOV_DEG
+from .features import (
     MOTION_METHOD,
     MOTION_ORIENTATION,
     cv_data,
     sequence_features,
     track_table,
 )
-from .jaad_runs import fingerprint
+from .loader import load_jaad
 
 logger = logging.getLogger(__name__)
 
@@ -153,7 +153,7 @@ def default_family_kwargs(model: str) -> dict:
 
 def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, seed: int,
                        selection: str = "mt") -> str:
-    """Fingerprint of one system's run (see :mod:`.jaad_runs`): version, sequence ids,
+    """Fingerprint of one system's run (see :mod:`..evaluation.records`): version, sequence ids,
     folds, seed, the family's grid and the feature columns."""
     from .. import __version__
 
@@ -507,7 +507,7 @@ def _markdown(prep, protocol, systems, seq_figs, failed, wall_seconds, reference
               "paper's are longer on average, which the JAAD 2.0 tracks do not allow: JAAD "
               "1.0 annotated longer stretches, or the paper counted frames differently (its "
               "text does not say).", "",
-              "Rules (from `pystanfldcrf/datasets/jaad_sequences.py`, where each is "
+              "Rules (from `pystanfldcrf/jaad/rules.py`, where each is "
               "documented in full):", "",
               "- behaviour pedestrians only; gaps and fully occluded frames are unobserved "
               "(boxes interpolated by the feature code);",

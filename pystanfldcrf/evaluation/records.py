@@ -1,6 +1,7 @@
-"""Per-system run records of the JAAD reproduction, so a long run can be made in pieces.
+"""Per-system run records of an experiment (the JAAD reproduction, the simulated NTU
+protocol), so a long run can be made in pieces.
 
-After each system the CLI writes ``<out>/systems/<system>.json`` (atomically): the
+After each system the experiment writes ``<out>/systems/<system>.json`` (atomically): the
 system's results.json entry plus its outer-test predictions (what the plots and failed
 cases are drawn from) and a *fingerprint* of everything the numbers depend on that the
 CLI can see - package version, sequence ids, protocol (folds, seed, quick), model family

@@ -38,7 +38,7 @@ Every rule, in order (constants are module attributes so that reports quote them
    before or after the event (the paper uses sequences with 1.2 s of history and its
    windows pool the frames each sequence has; :func:`crop`).
 5. Standing critical point: pedestrian depth d_t = fy * 1.7 m / box height (the approximate
-   camera of :mod:`.jaad_features`), ego speed v_t from the vehicle action (stopped 0,
+   camera of :mod:`.camera`), ego speed v_t from the vehicle action (stopped 0,
    moving_slow 4 m/s, moving_fast 10 m/s; decelerating / accelerating take the nearest
    frame *of the clip* with one of those three labels (:func:`clip_ego_velocity`; the
    same labels feed the ego_vel feature), 4 m/s when a clip has none); time to reach
@@ -53,7 +53,8 @@ Every rule, in order (constants are module attributes so that reports quote them
    ("video/track/type@frame"); all of them if fewer are eligible (logged). ``all`` keeps
    every eligible sequence.
 
-Training labels (:func:`training_labels`, pred_ahead = 20 frames = 1.33 s): crossing all
+Training labels (:func:`..evaluation.labels.training_labels`, shared with the simulated
+experiment; here pred_ahead = :data:`PRED_AHEAD` = 20 frames = 1.33 s): crossing all
 CROSSING; standing all NOT_CROSSING; stopping CROSSING before ``event - pred_ahead`` and
 NOT_CROSSING from it on; starting NOT_CROSSING before ``event - pred_ahead`` and CROSSING
 from it on. Evaluation labels: the type's appropriate class (:mod:`..evaluation.labels`).
@@ -67,8 +68,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..evaluation.labels import CROSSING, NOT_CROSSING, SEQUENCE_TYPES
-from .jaad import JAADAnnotations
+from ..evaluation.labels import SEQUENCE_TYPES, training_labels
+from .camera import approximate_camera
+from .loader import JAADAnnotations
 
 logger = logging.getLogger(__name__)
 
@@ -164,22 +166,6 @@ def find_events(action, cross) -> list[Candidate]:
     if len(rs) == 1 and rs[0][0] == "standing" and (cross == "not-crossing").all():
         out.append(Candidate("standing", -1, 0, len(action)))
     return out
-
-
-def training_labels(seq_type: str, n_frames: int, event: int, pred_ahead: int = PRED_AHEAD
-                    ) -> np.ndarray:
-    """Per-frame training labels of a sequence (see the module docstring)."""
-    t = np.arange(n_frames)
-    if seq_type == "crossing":
-        return np.full(n_frames, CROSSING)
-    if seq_type == "standing":
-        return np.full(n_frames, NOT_CROSSING)
-    switch = event - pred_ahead
-    if seq_type == "stopping":
-        return np.where(t < switch, CROSSING, NOT_CROSSING)
-    if seq_type == "starting":
-        return np.where(t < switch, NOT_CROSSING, CROSSING)
-    raise ValueError(f"unknown sequence type {seq_type!r}; expected one of {SEQUENCE_TYPES}")
 
 
 def ego_speed(actions) -> np.ndarray:
@@ -295,10 +281,9 @@ def build_sequences(ann: JAADAnnotations, camera_fy=None) -> tuple[list[JAADSequ
     """Every eligible sequence (rules 1-5) and the candidate / eligible counts per type.
 
     camera_fy: callable (width, height) -> focal length in pixels for rule 5 (default: the
-    approximate camera of :mod:`.jaad_features`).
+    approximate camera of :mod:`.camera`).
     """
     if camera_fy is None:
-        from .jaad_features import approximate_camera
         def camera_fy(w, h):
             return approximate_camera(w, h).fy
     videos = ann.videos.set_index("video")
