@@ -80,10 +80,12 @@ from pystanfldcrf.evaluation import (
 )
 from pystanfldcrf.evaluation.families import training_weights
 from pystanfldcrf.features import EGO_COLUMNS, MOTION_COLUMNS, track_features
-from pystanfldcrf.jaad import report as jr
+from pystanfldcrf.jaad import protocol as jp
 from pystanfldcrf.jaad.camera import approximate_camera
 from pystanfldcrf.jaad.features import MOTION_METHOD, MOTION_ORIENTATION
-from pystanfldcrf.jaad.report import JAAD_SEQUENCE_WEIGHTS, JAAD_TRANSITION_SIGMA2
+from pystanfldcrf.jaad.protocol import JAAD_SEQUENCE_WEIGHTS, JAAD_TRANSITION_SIGMA2
+from pystanfldcrf.jaad.report import analysis as ja
+from pystanfldcrf.jaad.report import tables as jt
 from pystanfldcrf.machine import machine_description
 
 FEATURES = [("paper", "signed"), ("pinhole", "signed"), ("scaled", "signed"),
@@ -123,7 +125,7 @@ def summary(sc: ScoredSequences, starts: dict[str, int]) -> dict:
     return {"per_type": per_type, "overall": window_table(table)["overall"],
             "balanced": {w: balanced_accuracy(per_type, w) for w in WINDOWS},
             "mt": mt_components(table)["mt"],
-            "ages": jr.track_age_accuracy(sc, starts)}
+            "ages": ja.track_age_accuracy(sc, starts)}
 
 
 def _fit(x_train, y_train, layers, states, transition, weighting="frames") -> FLDCRF:
@@ -169,12 +171,12 @@ def inner_summary(seqs, plan, preds, starts) -> dict:
                                    for s in per_outer])),
         "balanced_windows": {w: float(np.mean([s["balanced"][w] for s in per_outer]))
                              for w in WINDOWS},
-        "spread": {t: float(np.nanmean([jr.age_spread(s["ages"].get(t, {})) or np.nan
+        "spread": {t: float(np.nanmean([ja.age_spread(s["ages"].get(t, {})) or np.nan
                                         for s in per_outer]))
                    for t in ("crossing", "standing")},
         "ages": {t: {b: float(np.mean([s["ages"][t][b]["accuracy"] for s in per_outer
                                        if b in s["ages"].get(t, {})]))
-                     for b in jr.AGE_BINS
+                     for b in ja.AGE_BINS
                      if any(b in s["ages"].get(t, {}) for s in per_outer)}
                  for t in SEQUENCE_TYPES}}
 
@@ -193,17 +195,17 @@ def drift_stats(seqs, tables: dict) -> dict:
     ref = float(st["a0"].median())
     hbin = pd.cut(st["h"], HEIGHT_BINS, labels=HEIGHT_LABELS, right=False)
     by_h = st.groupby(hbin, observed=False)["a0"].median() / ref
-    abin = np.minimum(st["age"] // 10, len(jr.AGE_BINS) - 1)
+    abin = np.minimum(st["age"] // 10, len(ja.AGE_BINS) - 1)
     by_age = st.groupby(abin)["a0"].median() / ref
     walk = float(df.loc[df["type"] == "crossing", "a0"].median())
     rho = float(st["a0"].rank().corr(st["h"].rank()))
-    age_all = np.minimum(df["age"] // 10, len(jr.AGE_BINS) - 1)
-    per_type_age = {t: {jr.AGE_BINS[int(k)]: float(v) for k, v in
+    age_all = np.minimum(df["age"] // 10, len(ja.AGE_BINS) - 1)
+    per_type_age = {t: {ja.AGE_BINS[int(k)]: float(v) for k, v in
                         (df[df["type"] == t].groupby(age_all[df["type"] == t])["a0"].median()
                          / ref).items()} for t in SEQUENCE_TYPES}
     return {"per_type_age": per_type_age, "ref": ref,
             "by_height": {k: float(v) for k, v in by_h.items()},
-            "by_age": {jr.AGE_BINS[int(k)]: float(v) for k, v in by_age.items()},
+            "by_age": {ja.AGE_BINS[int(k)]: float(v) for k, v in by_age.items()},
             "crossing_over_standing": walk / ref, "rho_height": rho,
             "n_height": {k: int(v) for k, v in st.groupby(hbin, observed=False).size().items()}}
 
@@ -277,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     layers, states = (int(v) for v in args.setting.split("/"))
     t_start = time.perf_counter()
-    prep = jr.prepare_sequences(args.jaad, "paper", False, 0)
+    prep = jp.prepare_sequences(args.jaad, "paper", False, 0)
     seqs = prep.sequences
     starts = {s.id: int(s.start) for s in seqs}
     plan = nested_folds([s.video for s in seqs], [s.type for s in seqs], 5, 4, 0)
@@ -410,12 +412,12 @@ def training_design(args, seqs, plan, layers, states, starts, t_start) -> int:
             + " ".join(f"{v:.2f}" for v in curves[key]) + " |")
     lines += ["", "Inner-validation accuracy (%) per 10-frame bin of track age (mean over the "
               "outer training parts; all bins, also those with < 30 frames):", "",
-              "| sequence weights | transition prior | type | " + " | ".join(jr.AGE_BINS)
-              + " |", "|" + "---|" * (len(jr.AGE_BINS) + 3)]
+              "| sequence weights | transition prior | type | " + " | ".join(ja.AGE_BINS)
+              + " |", "|" + "---|" * (len(ja.AGE_BINS) + 3)]
     for key, r in results.items():
         for typ, bins in r["ages"].items():
             lines.append(f"| {key[0]} | {key[1]:g} | {typ} | " + " | ".join(
-                f"{bins[b]:.0f}" if b in bins else "-" for b in jr.AGE_BINS) + " |")
+                f"{bins[b]:.0f}" if b in bins else "-" for b in ja.AGE_BINS) + " |")
     lines += ["", f"Best mean balanced accuracy {best:.1f}; within {TRAINING_TOLERANCE:g} "
               f"points: {', '.join(f'{k[0]}/{k[1]:g}' for k in eligible)}. Chosen: "
               f"**sequence weights {chosen[0]}, transition prior {chosen[1]:g}**. The constant-"
@@ -493,8 +495,8 @@ def drift_only(args, seqs, t_start) -> int:
              "frames of the same features (so 1.00 = a typical standing pedestrian), on the "
              "sequences of `pystanfldcrf reproduce jaad` (paper draw, seed 0). A feature that "
              "describes the pedestrian is flat in age for crossing and standing.", "",
-             "| features | type | " + " | ".join(jr.AGE_BINS) + " |",
-             "|" + "---|" * (len(jr.AGE_BINS) + 2)]
+             "| features | type | " + " | ".join(ja.AGE_BINS) + " |",
+             "|" + "---|" * (len(ja.AGE_BINS) + 2)]
     for method, orientation in [("paper", "signed"), ("scaled", "signed")]:
         for smooth in (True, False):
             tables = {s.id: track_tables(s, method, orientation, smooth) for s in seqs}
@@ -502,7 +504,7 @@ def drift_only(args, seqs, t_start) -> int:
             name = vname(method, orientation) + ("" if smooth else ", not Kalman-filtered")
             for typ, bins in d["per_type_age"].items():
                 lines.append(f"| {name} | {typ} | " + " | ".join(
-                    f"{bins[b]:.2f}" if b in bins else "-" for b in jr.AGE_BINS) + " |")
+                    f"{bins[b]:.2f}" if b in bins else "-" for b in ja.AGE_BINS) + " |")
     lines += ["", f"({(time.perf_counter() - t_start) / 60:.1f} min)", ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(".md.tmp")
@@ -539,10 +541,10 @@ def report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs, 
     lines += ["", "Standing frames per height bin: " + ", ".join(
         f"{h}: {n}" for h, n in next(iter(drift.values()))["n_height"].items()) + ".", "",
         "The same, per bin of track age (sampled frames since the track's first frame):", "",
-        "| features | " + " | ".join(jr.AGE_BINS) + " |", "|" + "---|" * (len(jr.AGE_BINS) + 1)]
+        "| features | " + " | ".join(ja.AGE_BINS) + " |", "|" + "---|" * (len(ja.AGE_BINS) + 1)]
     for name, d in drift.items():
         lines.append(f"| {name} | " + " | ".join(
-            f"{d['by_age'][b]:.2f}" if b in d["by_age"] else "-" for b in jr.AGE_BINS) + " |")
+            f"{d['by_age'][b]:.2f}" if b in d["by_age"] else "-" for b in ja.AGE_BINS) + " |")
     st = shared["types"]
     ratio_before = st["crossing"]["before"] / st["standing"]["before"]
     ratio_after = st["crossing"]["after"] / st["standing"]["after"]
@@ -568,7 +570,7 @@ def report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs, 
               "mtn+veh)", "",
               "Mean over the 5 outer training parts of the pooled inner-validation balanced "
               "accuracy (%), per window and averaged over the six; age spread = max - min "
-              f"accuracy over the track-age bins with >= {jr.AGE_MIN_FRAMES} frames (mean "
+              f"accuracy over the track-age bins with >= {ja.AGE_MIN_FRAMES} frames (mean "
               "over the outer training parts). The highest mean balanced accuracy is chosen.",
               "", "| features | " + " | ".join(f"{w} s" for w in WINDOWS)
               + " | mean | age spread crossing | age spread standing |",
@@ -583,11 +585,11 @@ def report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs, 
               f"is **{current}**" + ("." if current == chosen else
                                     " - NOT the chosen one: update the default."), "",
               f"## 3. Outer test (FLDCRF {layers}/{states}, mtn+veh; for the report only)", "",
-              "Accuracy (%) by track age, frames in parentheses:", "", *jr.AGE_HEADER]
+              "Accuracy (%) by track age, frames in parentheses:", "", *jt.AGE_HEADER]
     for name in (paper, chosen):
-        lines += jr.age_rows(name, outer[name]["ages"])
+        lines += jt.age_rows(name, outer[name]["ages"])
     for name, s in refs[:2]:
-        lines += jr.age_rows(f"*{name}*", s["ages"])
+        lines += jt.age_rows(f"*{name}*", s["ages"])
     head = ("| features | " + " | ".join(SEQUENCE_TYPES) + " | overall | balanced |")
     lines += ["", "Per-type window accuracies (%), 2-0 s:", "", head,
               "|" + "---|" * (len(SEQUENCE_TYPES) + 3)]
@@ -607,8 +609,8 @@ def report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs, 
 def reading(drift, inner, outer, chosen, refs) -> list[str]:
     paper = vname("paper", "signed", 1.0)
     dp, dc = drift[vname("paper", "signed")], drift[vname(*inner[chosen]["key"][:2])]
-    sp = {t: jr.age_spread(outer[paper]["ages"].get(t, {})) for t in SEQUENCE_TYPES}
-    sc = {t: jr.age_spread(outer[chosen]["ages"].get(t, {})) for t in SEQUENCE_TYPES}
+    sp = {t: ja.age_spread(outer[paper]["ages"].get(t, {})) for t in SEQUENCE_TYPES}
+    sc = {t: ja.age_spread(outer[chosen]["ages"].get(t, {})) for t in SEQUENCE_TYPES}
     oracle = dict(refs)["training-label oracle"]["per_type"]
     return [
         f"- The paper's lateral displacement grows with the box height for standing "
@@ -620,7 +622,7 @@ def reading(drift, inner, outer, chosen, refs) -> list[str]:
         f"{dc['crossing_over_standing']:.2f}.",
         f"- Chosen on the inner CV: {chosen} (mean balanced {inner[chosen]['balanced']:.1f} "
         f"% against {inner[paper]['balanced']:.1f} % for the paper's construction).",
-        f"- Outer test, age spread (points, bins >= {jr.AGE_MIN_FRAMES} frames) paper -> "
+        f"- Outer test, age spread (points, bins >= {ja.AGE_MIN_FRAMES} frames) paper -> "
         f"chosen: " + "; ".join(f"{t} {_f(sp[t])} -> {_f(sc[t])}" for t in SEQUENCE_TYPES)
         + ".",
         f"- Even a perfect fit of the training labels scores "

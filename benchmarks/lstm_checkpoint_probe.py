@@ -26,7 +26,7 @@ from pystanfldcrf.evaluation import (
     nested_folds,
     window_table,
 )
-from pystanfldcrf.jaad import report as jr
+from pystanfldcrf.jaad import protocol as jp
 from pystanfldcrf.jaad.features import cv_data
 
 
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     t_start = time.perf_counter()
-    prep = jr.prepare_sequences(args.jaad, "paper", False, 0)
+    prep = jp.prepare_sequences(args.jaad, "paper", False, 0)
     data, _ = cv_data(prep.sequences, "mtn+veh", prep.tables)
     fold = nested_folds(data.groups, data.types, 5, 4, 0)[0]
     tr, te = data.subset(fold.train), data.subset(fold.test)

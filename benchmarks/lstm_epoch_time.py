@@ -46,10 +46,10 @@ def synthetic_problem(seed: int = 0) -> tuple[list[np.ndarray], list[np.ndarray]
 def jaad_problem(root: str | None) -> tuple[list[np.ndarray], list[np.ndarray]] | None:
     """The paper's draw of JAAD sequences with the mtn+veh features, or None without data."""
     try:
-        from pystanfldcrf.jaad import report as jr
+        from pystanfldcrf.jaad import protocol as jp
         from pystanfldcrf.jaad.features import cv_data
 
-        prep = jr.prepare_sequences(root, "paper", False, 0)
+        prep = jp.prepare_sequences(root, "paper", False, 0)
         data, _ = cv_data(prep.sequences, "mtn+veh", prep.tables)
     except (FileNotFoundError, ValueError, ImportError) as exc:
         print(f"JAAD sequences not available ({exc}); synthetic problem only")

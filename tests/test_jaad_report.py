@@ -7,7 +7,8 @@ import pytest
 
 from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING, ScoredSequences
 from pystanfldcrf.evaluation.results import scored_entry
-from pystanfldcrf.jaad import report as jr
+from pystanfldcrf.jaad.report import analysis, tables
+from pystanfldcrf.jaad.report.paper import PAPER_NUMBERS
 
 
 def onehot(labels) -> np.ndarray:
@@ -21,18 +22,18 @@ def test_track_age_accuracy_bins_by_frames_since_the_track_start():
     stand = onehot([NOT_CROSSING] * 30)                          # ages 40..69
     sc = ScoredSequences([cross, stand], [NOT_CROSSING, CROSSING], ["crossing", "standing"],
                          [20, 10], ["c", "s"])
-    ages = jr.track_age_accuracy(sc, {"c": 5, "s": 40})
+    ages = analysis.track_age_accuracy(sc, {"c": 5, "s": 40})
     assert ages["crossing"]["0-9"] == {"accuracy": 0.0, "n": 5}             # ages 5..9
     assert ages["crossing"]["10-19"] == {"accuracy": 50.0, "n": 10}         # 15..19 right
     assert ages["crossing"]["40-49"] == {"accuracy": 100.0, "n": 5}
     assert set(ages["standing"]) == {"40-49", "50-59", "60+"}
     assert ages["standing"]["60+"]["n"] == 10
     # spread over bins with enough frames only
-    assert jr.age_spread(ages["crossing"], min_frames=5) == 100.0
-    assert jr.age_spread(ages["crossing"], min_frames=10) == 50.0    # 10-19 vs 20-29
-    assert jr.age_spread(ages["crossing"], min_frames=11) is None
+    assert analysis.age_spread(ages["crossing"], min_frames=5) == 100.0
+    assert analysis.age_spread(ages["crossing"], min_frames=10) == 50.0    # 10-19 vs 20-29
+    assert analysis.age_spread(ages["crossing"], min_frames=11) is None
     with pytest.raises(ValueError, match="track start"):
-        jr.track_age_accuracy(sc, {"c": 5})
+        analysis.track_age_accuracy(sc, {"c": 5})
 
 
 def _entry(types, preds, events):
@@ -45,18 +46,18 @@ def test_goal_status_names_the_windows_below_the_paper():
     n = 60
     perfect = [[CROSSING] * n, [NOT_CROSSING] * n, [CROSSING] * n, [NOT_CROSSING] * n]
     entry, sc = _entry(types, perfect, [30] * 4)
-    refs = jr.reference_entries(sc)
-    lines = jr.goal_status({"FLDCRF-mtn+veh": entry}, refs)
+    refs = analysis.reference_entries(sc)
+    lines = tables.goal_status({"FLDCRF-mtn+veh": entry}, refs)
     assert "at or above the paper in every window" in lines[0]
     assert "at or above the paper in every window" in lines[1]
     assert "in every window" in lines[2] and "2-0 s 100.0" in lines[2]
     # always crossing: 50 % in the stand/start windows, at 50 % balanced (not above)
     const, _ = _entry(types, [[CROSSING] * n] * 4, [30] * 4)
-    lines = jr.goal_status({"FLDCRF-mtn+veh": const}, refs)
+    lines = tables.goal_status({"FLDCRF-mtn+veh": const}, refs)
     assert "below the paper in 6 of 6 windows" in lines[0] and "2-0 s 50.0 vs 56.0" in lines[0]
     assert lines[2].startswith("- balanced accuracy above both constant predictors (50 %): "
                                "not in 2-0")
-    assert "has not been run" in jr.goal_status({}, refs)[0]
+    assert "has not been run" in tables.goal_status({}, refs)[0]
 
 
 def test_ego_distribution_counts_only_the_sequence_frames():
@@ -67,7 +68,7 @@ def test_ego_distribution_counts_only_the_sequence_frames():
     seqs = [Seq("crossing", ["moving_fast"] * 5 + ["stopped"] * 5, 5, 10),
             Seq("crossing", ["moving_slow"] * 10, 0, 5),
             Seq("standing", [None] * 4, 0, 4)]
-    d = jr.ego_distribution(seqs)
+    d = analysis.ego_distribution(seqs)
     assert d["crossing"] == {"stopped": 50.0, "moving_slow": 50.0}
     assert d["standing"] == {"None": 100.0}
     assert "stopping" not in d
@@ -75,6 +76,6 @@ def test_ego_distribution_counts_only_the_sequence_frames():
 
 def test_paper_numbers_match_the_published_tables():
     # spot checks against ../shared/docs/paper-results.md
-    assert jr.PAPER_NUMBERS["FLDCRF-mtn+veh"]["stand_start"]["0-(-1)"] == 82.50
-    assert jr.PAPER_NUMBERS["LSTM-mtn"]["cross_stop"]["0-(-0.5)"] == 83.93
-    assert jr.PAPER_NUMBERS["FLDCRF-mtn+veh"]["overall"] == {"1-0": 78.0, "0.5-0": 82.0}
+    assert PAPER_NUMBERS["FLDCRF-mtn+veh"]["stand_start"]["0-(-1)"] == 82.50
+    assert PAPER_NUMBERS["LSTM-mtn"]["cross_stop"]["0-(-0.5)"] == 83.93
+    assert PAPER_NUMBERS["FLDCRF-mtn+veh"]["overall"] == {"1-0": 78.0, "0.5-0": 82.0}

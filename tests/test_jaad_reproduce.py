@@ -58,12 +58,12 @@ def test_quick_reproduction_end_to_end(tmp_path, capsys, monkeypatch):
         assert (out / png).stat().st_size > 10_000
 
     # --resume rebuilds the same report from the per-system records without fitting
-    from pystanfldcrf.jaad import report as jaad_report
+    from pystanfldcrf.jaad import protocol
 
     def no_fit(*args, **kwargs):
         raise AssertionError("--resume refitted a system that has a matching record")
 
-    monkeypatch.setattr(jaad_report, "run_system", no_fit)
+    monkeypatch.setattr(protocol, "run_system", no_fit)
     (out / "results.json").unlink()
     rc = main(["reproduce", "jaad", "--quick", "--data", str(root), "--out", str(out),
                "--systems", "mtn,mtn+veh", "--cache-dir", str(tmp_path / "cache"), "--resume"])

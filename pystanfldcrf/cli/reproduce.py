@@ -7,6 +7,8 @@ import shlex
 import sys
 import time
 
+from ..evaluation import records
+
 EPILOG = """examples:
   pystanfldcrf reproduce jaad --jobs 2                 # full protocol -> reports/jaad/
   pystanfldcrf reproduce jaad --quick --out /tmp/jq    # CI-sized run of every stage
@@ -79,8 +81,7 @@ def with_executor(run):
 def run_jaad(args) -> int:
     from tqdm import tqdm
 
-    from ..evaluation import records as jr_runs
-    from ..jaad import report as jr
+    from ..jaad import protocol, runs
 
     if args.jobs < 1:
         print("error: --jobs must be at least 1", file=sys.stderr)
@@ -89,68 +90,56 @@ def run_jaad(args) -> int:
     if not models:
         print("error: --models names no model family", file=sys.stderr)
         return 2
-    out = args.out or ("reports/jaad/quick" if args.quick else "reports/jaad")
-    systems = {m: (tuple(s.strip() for s in args.systems.split(",") if s.strip())
-                   if args.systems else jr.DEFAULT_SYSTEMS.get(m, ("mtn", "mtn+veh")))
-               for m in models}
-    command = "pystanfldcrf reproduce jaad " + " ".join(
-        shlex.quote(a) for a in sys.argv[sys.argv.index("jaad") + 1:]
-    ) if "jaad" in sys.argv else "pystanfldcrf reproduce jaad"
+    feature_sets = (None if args.systems is None else
+                    [s.strip() for s in args.systems.split(",") if s.strip()])
+    settings = runs.RunSettings(
+        out=args.out or runs.default_out(args.quick), models=tuple(models),
+        systems=protocol.systems_of(models, feature_sets), seed=args.seed, jobs=args.jobs,
+        selection=args.selection, resume=args.resume, command=_command())
     t0 = time.perf_counter()
     try:
-        prep = jr.prepare_sequences(args.data, args.sequences, args.quick, args.seed,
-                                    args.cache_dir)
+        prep = protocol.prepare_sequences(args.data, args.sequences, args.quick, args.seed,
+                                          args.cache_dir)
     except (FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    _print_counts(prep)
+    if args.resume:
+        for stale in records.remove_stale_temporaries(settings.out):
+            print(f"removed {stale} (left by an interrupted run)")
+
+    def bar(name, total):
+        return tqdm(total=total, desc=name, unit="fit", dynamic_ncols=True)
+
+    done = None
+    try:
+        for done in runs.run_systems(prep, settings, args.executor, progress=bar, started=t0):
+            if done.reused:
+                print(f"{done.name}: reused {done.record} (run "
+                      f"{done.run.get('date_utc', '?')} UTC, "
+                      f"{done.entry['wall_seconds'] / 60:.1f} min)")
+            w = done.entry["windows"]
+            print(f"{done.name}: overall {w['overall']['2-0']:.1f} % (2-0 s), "
+                  f"{done.entry['frame_accuracy']:.1f} % all frames, "
+                  f"{done.entry['wall_seconds'] / 60:.1f} min")
+    except (ImportError, ValueError) as exc:  # family missing / damaged or foreign record
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    if done is not None:
+        print(f"report: {done.readme} ({done.wall_seconds / 60:.1f} min)")
+    return 0
+
+
+def _command() -> str:
+    """The command line as the report quotes it."""
+    if "jaad" not in sys.argv:
+        return "pystanfldcrf reproduce jaad"
+    return "pystanfldcrf reproduce jaad " + " ".join(
+        shlex.quote(a) for a in sys.argv[sys.argv.index("jaad") + 1:])
+
+
+def _print_counts(prep) -> None:
     print(f"JAAD: {prep.n_tracks} behaviour tracks in {prep.root}")
     print(f"{'type':10s} {'candidates':>10s} {'eligible':>9s} {'used':>5s}")
     for t in prep.counts:
         print(f"{t:10s} {prep.candidates[t]:10d} {prep.eligible[t]:9d} {prep.counts[t]:5d}")
-    results, scored = {}, {}
-    readme = None
-    if args.resume:
-        for stale in jr_runs.remove_stale_temporaries(out):
-            print(f"removed {stale} (left by an interrupted run)")
-    for model in models:
-        for fs in systems[model]:
-            name = jr.system_name(model, fs)
-            try:
-                key = jr.system_fingerprint(prep, model, fs, args.seed, args.selection)
-                cached = jr_runs.load_record(out, name, key) if args.resume else None
-            except (ImportError, ValueError) as exc:  # family missing / damaged record
-                print(f"error: {exc}", file=sys.stderr)
-                return 1
-            if cached is not None:
-                results[name], scored[name], run = cached
-                print(f"{name}: reused {jr_runs.record_path(out, name)} (run "
-                      f"{run.get('date_utc', '?')} UTC, {results[name]['wall_seconds'] / 60:.1f}"
-                      " min)")
-            else:
-                def bar(total, _name=name):
-                    return tqdm(total=total, desc=_name, unit="fit", dynamic_ncols=True)
-
-                try:
-                    res, cols = jr.run_system(prep, model, fs, jobs=args.jobs, seed=args.seed,
-                                              progress=bar, selection=args.selection,
-                                              executor=args.executor)
-                except ImportError as exc:
-                    print(f"error: {exc}", file=sys.stderr)
-                    return 1
-                results[name] = jr.system_result_entry(res, cols)
-                scored[name] = res.scored
-                run = {"command": command, "jobs": args.jobs, "executor": args.executor.name,
-                       "date_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())}
-                jr_runs.save_record(out, name, key, results[name], scored[name], run)
-            results[name]["run"] = run
-            w = results[name]["windows"]
-            print(f"{name}: overall {w['overall']['2-0']:.1f} % (2-0 s), "
-                  f"{results[name]['frame_accuracy']:.1f} % all frames, "
-                  f"{results[name]['wall_seconds'] / 60:.1f} min")
-            # the report is rewritten after every system, so a long run keeps what it has
-            wall = time.perf_counter() - t0
-            protocol = jr.protocol_description(prep, models, systems, args.seed, args.jobs,
-                                               command, args.selection)
-            readme = jr.write_report(out, prep, protocol, results, scored, wall)
-    print(f"report: {readme} ({wall / 60:.1f} min)")
-    return 0

@@ -1,0 +1,179 @@
+"""The JAAD protocol: which sequences, which systems, how each is cross-validated.
+
+Stages (each a function, so a caller can report between them): :func:`prepare_sequences`
+(load, select, count), :func:`run_system` (features + nested CV of one model family on one
+feature set), :func:`system_fingerprint` (what a system's record depends on, for
+``--resume``) and :func:`protocol_description` (the protocol as results.json states it).
+The systems' fixed settings on JAAD (:data:`DEFAULT_SYSTEMS`, :func:`default_family_kwargs`)
+live here too; :mod:`.runs` drives the stages and :mod:`.report` writes what they give.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..evaluation.families import get_family
+from ..evaluation.labels import SEQUENCE_TYPES
+from ..evaluation.metrics import MT_WINDOW, WINDOWS
+from ..evaluation.protocol import NestedCVResult, run_nested_cv
+from ..evaluation.records import Fingerprint, fingerprint
+from ..evaluation.results import system_entry
+from ..machine import machine_description
+from . import rules
+from .camera import HFOV_DEG
+from .features import (
+    MOTION_METHOD,
+    MOTION_ORIENTATION,
+    cv_data,
+    sequence_features,
+    track_table,
+)
+from .loader import load_jaad
+
+#: full protocol (the paper's) and the reduced --quick one (every stage, minutes)
+FULL_PROTOCOL = {"n_outer": 5, "n_inner": 4, "per_type": None}
+QUICK_PROTOCOL = {"n_outer": 3, "n_inner": 2, "per_type": 10}
+#: prior variance of the FLDCRF transition weights on JAAD (the other groups keep 1.0) and
+#: the weighting of the training sequences (:data:`..evaluation.families.SEQUENCE_WEIGHTS`),
+#: chosen on the inner cross-validation only: the features and 0.1 first
+#: (reports/jaad/diagnostics.md), then weights x prior (reports/jaad/training_design.md)
+JAAD_TRANSITION_SIGMA2 = 0.01
+JAAD_SEQUENCE_WEIGHTS = "patterns"
+DEFAULT_SYSTEMS = {"fldcrf": ("mtn", "mtn+veh", "mtn+veh+sta"), "lstm": ("mtn", "mtn+veh")}
+
+
+@dataclass
+class PreparedSequences:
+    sequences: list
+    counts: dict          # used sequences per type
+    eligible: dict        # eligible per type
+    candidates: dict      # candidates per type
+    n_tracks: int
+    mode: str
+    quick: bool
+    root: str
+    tables: dict = field(default_factory=dict)
+
+
+def prepare_sequences(data=None, mode: str = "paper", quick: bool = False, seed: int = 0,
+                      cache_dir=None) -> PreparedSequences:
+    """Load JAAD, build every eligible sequence, draw the used ones (``--sequences``); in
+    quick mode a further seeded draw of at most QUICK_PROTOCOL["per_type"] per type."""
+    ann = load_jaad(data, cache_dir=cache_dir)
+    seqs, counts = rules.build_sequences(ann)
+    used = rules.select_sequences(seqs, mode, seed)
+    if quick:
+        rng = np.random.default_rng(seed + 7)
+        small = []
+        for t in SEQUENCE_TYPES:
+            pool = [s for s in used if s.type == t]
+            k = min(len(pool), QUICK_PROTOCOL["per_type"])
+            small.extend(pool[i] for i in sorted(rng.choice(len(pool), k, replace=False)))
+        used = small
+    if not used:
+        raise ValueError(f"no eligible sequence in {ann.root}")
+    return PreparedSequences(used, rules.type_counts(used), counts["eligible"],
+                             counts["candidates"], counts["tracks"], mode, quick, str(ann.root))
+
+
+def run_system(prep: PreparedSequences, model: str, feature_set: str, *, jobs: int = 1,
+               seed: int = 0, progress=None, family_kwargs: dict | None = None,
+               selection: str = "mt", executor=None) -> tuple[NestedCVResult, list[str]]:
+    """Features of ``feature_set`` + the nested CV of family ``model``; (result, columns).
+    ``executor``: where the fits run (:mod:`..evaluation.executors`; default from jobs)."""
+    data, cols = cv_data(prep.sequences, feature_set, prep.tables)
+    proto = QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL
+    family = get_family(model, **(default_family_kwargs(model) if family_kwargs is None
+                                  else family_kwargs))
+    res = run_nested_cv(family, data, n_outer=proto["n_outer"], n_inner=proto["n_inner"],
+                        quick=prep.quick, jobs=jobs, seed=seed, progress=progress,
+                        selection=selection, executor=executor)
+    return res, cols
+
+
+def default_family_kwargs(model: str) -> dict:
+    """Constructor arguments of a model family on JAAD: FLDCRF gets the transition prior
+    :data:`JAAD_TRANSITION_SIGMA2` and :data:`JAAD_SEQUENCE_WEIGHTS`; other families their
+    defaults."""
+    if model == "fldcrf":
+        return {"sigma2": {"transition": JAAD_TRANSITION_SIGMA2},
+                "sequence_weights": JAAD_SEQUENCE_WEIGHTS}
+    return {}
+
+
+def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, seed: int,
+                       selection: str = "mt") -> Fingerprint:
+    """Fingerprint of one system's run (see :mod:`..evaluation.records`): version, sequence
+    ids, folds, seed, the family's grid and the feature columns."""
+    from .. import __version__
+
+    first = prep.sequences[0]
+    if first.id not in prep.tables:
+        prep.tables[first.id] = track_table(first)
+    _, cols = sequence_features(first, feature_set, prep.tables[first.id])
+    proto = dict(QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL, quick=prep.quick, seed=seed,
+                 grid=get_family(model).settings(prep.quick),
+                 motion=f"{MOTION_METHOD}/{MOTION_ORIENTATION}",
+                 family=default_family_kwargs(model),
+                 ranges=[[int(s.start), int(s.stop), int(s.event)] for s in prep.sequences])
+    if selection != "mt":  # (records of mt runs keep their fingerprint)
+        proto["selection"] = selection
+    return fingerprint(version=__version__, sequence_ids=[s.id for s in prep.sequences],
+                       protocol=proto, model=model, feature_set=feature_set,
+                       feature_columns=cols)
+
+
+def protocol_description(prep: PreparedSequences, models, systems, seed: int, jobs: int,
+                         command: str, selection: str = "mt") -> dict:
+    proto = QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL
+    return {
+        "dataset": "JAAD 2.0 annotations", "data": prep.root, "command": command,
+        "quick": prep.quick, "sequences": prep.mode, "seed": seed, "jobs": jobs,
+        "n_outer": proto["n_outer"], "n_inner": proto["n_inner"],
+        "grouped_by": "video", "stratified_by": "sequence type",
+        "selection_metric": ("mt (eq. 9)" if selection == "mt" else
+                             "balanced (per-type mean accuracy; beyond the paper)")
+                            + f" over time_before in [{MT_WINDOW[1]}, {MT_WINDOW[0]:.3f}] s, "
+                            "pooled inner validation",
+        "selection": selection,
+        "fps": rules.TARGET_FPS, "pred_ahead_frames": rules.PRED_AHEAD,
+        "windows_s_before_event": {k: list(v) for k, v in WINDOWS.items()},
+        "models": list(models), "feature_sets": {m: list(s) for m, s in systems.items()},
+        "camera": f"approximate pinhole, principal point at the image centre, hfov "
+                  f"{HFOV_DEG:g} deg",
+        "motion_features": {"method": MOTION_METHOD, "orientation": MOTION_ORIENTATION},
+        "fldcrf_family": default_family_kwargs("fldcrf"),
+        "frames": sum(s.n_frames for s in prep.sequences),
+        "rules": {"min_run_s": rules.MIN_RUN_S, "min_history": rules.MIN_HISTORY,
+                  "feature_window": rules.FEATURE_WINDOW,
+                  "critical_ttr_s": rules.CRITICAL_TTR_S,
+                  "ego_speed_mps": rules.EGO_SPEED_MPS, "paper_counts": rules.PAPER_COUNTS},
+        "eligible": prep.eligible, "candidates": prep.candidates, "tracks": prep.n_tracks,
+        "machine": machine_description(),
+        "date_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"),
+    }
+
+
+def system_result_entry(res: NestedCVResult, cols: list[str]) -> dict:
+    """The system's results.json entry, with its feature columns."""
+    entry = system_entry(res)
+    entry["n_features"] = len(cols)
+    entry["feature_columns"] = cols
+    return entry
+
+
+def systems_of(models, feature_sets=None) -> dict[str, tuple[str, ...]]:
+    """The feature sets run per model family: ``feature_sets`` (the same for every family)
+    or each family's :data:`DEFAULT_SYSTEMS` (mtn, mtn+veh for a family not listed)."""
+    return {m: (tuple(feature_sets) if feature_sets is not None
+                else DEFAULT_SYSTEMS.get(m, ("mtn", "mtn+veh"))) for m in models}
+
+
+__all__ = ["DEFAULT_SYSTEMS", "FULL_PROTOCOL", "JAAD_SEQUENCE_WEIGHTS", "JAAD_TRANSITION_SIGMA2",
+           "QUICK_PROTOCOL",
+           "PreparedSequences", "default_family_kwargs", "prepare_sequences",
+           "protocol_description", "run_system", "system_fingerprint", "system_result_entry",
+           "systems_of"]

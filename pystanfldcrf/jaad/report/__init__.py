@@ -1,0 +1,51 @@
+"""The JAAD report: results.json, the figures and README.md of one output folder.
+
+:func:`write_report` is the entry point. Its parts, each with one job:
+
+- :mod:`.paper`: the paper's published JAAD figures (``PAPER_NUMBERS``), shown beside ours;
+- :mod:`.analysis`: what the report computes beyond the window tables (accuracy by track
+  age, the constant predictors, ego-label and motion-direction shares, compared pairs);
+- :mod:`.tables`: the markdown rows of its tables;
+- :mod:`.sections`: the README's sections, one function each, joined by ``markdown``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ... import atomic
+from ...evaluation import plots
+from ...evaluation.metrics import aligned_table
+from ...evaluation.results import write_results
+from ..protocol import PreparedSequences
+from .analysis import reference_entries
+from .sections import markdown
+
+
+def write_report(out: str | os.PathLike, prep: PreparedSequences, protocol: dict,
+                 systems: dict[str, dict], scored: dict, wall_seconds: float) -> Path:
+    """results.json, plots and README.md under ``out``; returns the README path."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    protocol = dict(protocol, wall_seconds=wall_seconds)
+    references = reference_entries(next(iter(scored.values()))) if scored else {}
+    write_results(out / "results.json", protocol, prep.counts, systems, references)
+    curves = {n: e["curves"] for n, e in systems.items()}
+    plots.plot_accuracy(curves, out / "accuracy_vs_time.png")
+    plots.plot_probability(curves, out / "stopping_probability_vs_time.png")
+    plots.plot_runtime({n: (e["train_seconds"], e["infer_us_per_frame"])
+                        for n, e in systems.items()}, out / "runtime.png")
+    seq_figs = []
+    for name, sc in scored.items():
+        fname = f"sequences_{name.replace('+', '_')}.png"
+        plots.plot_sequences(aligned_table(sc), out / fname, f"{name}: P(not-crossing) per "
+                             "sequence (outer test folds)")
+        seq_figs.append((name, fname))
+    failed = {name: plots.failed_sequences(aligned_table(sc)) for name, sc in scored.items()}
+    atomic.write_text(out / "README.md", markdown(prep, protocol, systems, seq_figs, failed,
+                                                  wall_seconds, references, scored))
+    return out / "README.md"
+
+
+__all__ = ["write_report"]

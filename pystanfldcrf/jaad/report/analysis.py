@@ -1,0 +1,102 @@
+"""What the JAAD report computes from the outer-test predictions and the sequences, beyond
+the window tables of :mod:`pystanfldcrf.evaluation.metrics`: accuracy by track age, the
+constant predictors' entries, the ego-label and motion-direction mix, the pairs of systems
+the paper's claims compare."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...evaluation.labels import CROSSING, NOT_CROSSING, SEQUENCE_TYPES
+from ...evaluation.metrics import aligned_table, constant_predictor
+from ...evaluation.results import scored_entry
+
+#: track-age bins of the drift check (sampled frames since the track's first frame)
+AGE_BINS: tuple[str, ...] = ("0-9", "10-19", "20-29", "30-39", "40-49", "50-59", "60+")
+#: bins with fewer frames than this are left out of the age spread (they are shown)
+AGE_MIN_FRAMES = 30
+
+
+def track_age_accuracy(scored, starts: dict[str, int]) -> dict[str, dict[str, dict]]:
+    """Accuracy (%) and frame count per type and 10-frame bin of track age.
+
+    Track age of frame t of a sequence = ``starts[id] + t``, the sampled frames since its
+    track's first frame (``starts``: sequence id -> index of its first frame in the track,
+    :attr:`JAADSequence.start`). Returns {type: {bin: {"accuracy": pct, "n": frames}}};
+    bins without frames are left out."""
+    table = aligned_table(scored)
+    if table.empty:
+        return {}
+    missing = sorted(set(table["seq"]) - set(starts))
+    if missing:
+        raise ValueError(f"starts: no track start for sequences {missing[:3]}")
+    age = table["seq"].map(starts).to_numpy() + table["frame"].to_numpy()
+    table = table.assign(bin=np.minimum(age // 10, len(AGE_BINS) - 1))
+    out: dict[str, dict[str, dict]] = {}
+    for typ in SEQUENCE_TYPES:
+        sub = table[table["type"] == typ]
+        if sub.empty:
+            continue
+        g = sub.groupby("bin")["correct"]
+        out[typ] = {AGE_BINS[int(b)]: {"accuracy": float(m * 100.0), "n": int(n)}
+                    for b, m, n in zip(g.mean().index, g.mean(), g.size(), strict=True)}
+    return out
+
+
+def age_spread(per_bin: dict[str, dict], min_frames: int = AGE_MIN_FRAMES) -> float | None:
+    """Largest minus smallest accuracy over the bins of one type with at least
+    ``min_frames`` frames (None if fewer than two such bins)."""
+    vals = [b["accuracy"] for b in per_bin.values() if b["n"] >= min_frames]
+    return float(max(vals) - min(vals)) if len(vals) >= 2 else None
+
+
+#: JAAD's ego-velocity labels as the systems see them (after imputation)
+EGO_LABELS: tuple[str, ...] = ("stopped", "moving_slow", "moving_fast", "None")
+
+#: constant predictors shown beside the systems (name -> label they always predict)
+REFERENCES: dict[str, int] = {"always crossing": CROSSING, "always not-crossing": NOT_CROSSING}
+
+
+def reference_entries(scored) -> dict[str, dict]:
+    """Window tables of the constant predictors of :data:`REFERENCES` on the same
+    sequences (any system's ScoredSequences: only types, events and lengths are used)."""
+    return {name: scored_entry(constant_predictor(scored, label))
+            for name, label in REFERENCES.items()}
+
+
+def ego_distribution(sequences) -> dict[str, dict[str, float]]:
+    """Per type, the share (%) of the sequences' frames with each ego-velocity label."""
+    out: dict[str, dict[str, float]] = {}
+    for typ in SEQUENCE_TYPES:
+        labels = [str(lab) for s in sequences if s.type == typ
+                  for lab in s.track_ego[s.start:s.stop]]
+        if labels:
+            vals, counts = np.unique(labels, return_counts=True)
+            out[typ] = {str(v): float(c * 100.0 / len(labels))
+                        for v, c in zip(vals, counts, strict=True)}
+    return out
+
+
+def direction_counts(sequences) -> dict[str, dict[str, int]]:
+    """Per type, the number of sequences per JAAD ``motion_direction`` attribute."""
+    out: dict[str, dict[str, int]] = {}
+    for s in sequences:
+        d = str(s.info.get("motion_direction"))
+        out.setdefault(s.type, {}).setdefault(d, 0)
+        out[s.type][d] += 1
+    return out
+
+
+def comparison_pairs(names) -> list[tuple[str, str, str]]:
+    """(a, b, what it tests) for the paper's claims among the systems present."""
+    names = list(names)
+    pairs = [("FLDCRF-mtn+veh", "FLDCRF-mtn", "vehicle context (the paper's JAAD claim)"),
+             ("FLDCRF-mtn+veh+sta", "FLDCRF-mtn+veh", "static context (beyond the paper)")]
+    pairs += [(f"FLDCRF-{fs}", f"LSTM-{fs}", "FLDCRF vs LSTM, same features (the paper's "
+               "claim)") for fs in ("mtn", "mtn+veh", "mtn+veh+sta")]
+    return [p for p in pairs if p[0] in names and p[1] in names]
+
+
+__all__ = ["AGE_BINS", "AGE_MIN_FRAMES", "EGO_LABELS", "REFERENCES", "age_spread",
+           "comparison_pairs", "direction_counts", "ego_distribution", "reference_entries",
+           "track_age_accuracy"]
