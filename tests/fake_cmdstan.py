@@ -71,6 +71,8 @@ def _main(argv: list[str]) -> int:
         print(exc, file=sys.stderr)
         return 1
     shutil.copy2(result.exe_file, target)
+    for name in toolchain.SHARED_LIBRARIES:   # the executable finds them via runpath $ORIGIN
+        shutil.copy2(result.exe_file.parent / name, target.parent / name)
     target.with_suffix(".hpp").write_text("// C++ of the model (fake CmdStan)\n")
     return 0
 
