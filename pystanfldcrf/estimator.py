@@ -296,7 +296,8 @@ class FLDCRFEstimator:
     def set_params(self, **params: Any) -> FLDCRFEstimator:
         for k, v in params.items():
             if k not in SETTINGS:
-                raise ValueError(f"unknown {type(self).__name__} setting {k!r}")
+                raise SettingError(k, f"unknown {type(self).__name__} setting {k!r} (known: "
+                                   f"{', '.join(SETTINGS)})")
             setattr(self, k, v)
         return self
 
