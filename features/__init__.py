@@ -17,7 +17,7 @@ from .context import (
     static_context,
     vehicle_context,
 )
-from .depth import DepthLines, depth_from_height
+from .depth import DepthLines, ProjectiveDepthLines, depth_from_height
 from .flow import dense_flow, flow_speed, flow_speeds
 from .motion import (
     MOTION_COLUMNS,
@@ -36,6 +36,7 @@ from .tracks import interpolate_gaps, smooth_track
 __all__ = [
     "Camera",
     "DepthLines",
+    "ProjectiveDepthLines",
     "EGO_COLUMNS",
     "FEATURE_GROUPS",
     "FEATURE_SETS",

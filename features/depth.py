@@ -37,6 +37,18 @@ cy + fy h / d, which the exponential matches exactly only at the three calibrate
 k_c well before the true horizon, so far points soon have no solution; see
 reports/features.md. Calibrate lines that span the depths of interest.
 
+Projective depth lines (beyond the paper)
+-----------------------------------------
+For a pinhole camera over a flat road the lines across the road are exactly the images of
+the ground lines x = x_0 + d: in homogeneous line coordinates l(d) = (m(d), -1, c(d)) is
+proportional to P - d Q for two fixed 3-vectors P, Q (the ground-to-image homography
+maps a pencil of parallel lines linearly in d). Three calibrated lines determine P and Q
+(up to a common scale: the null vector of the 9 x 9 system lambda_i l_i - P + d_i Q = 0,
+least squares when the three lines are not quite concurrent), and the depth of an image
+point x = (u, v, 1) is then in closed form d = (P . x) / (Q . x) - exact between and
+beyond the lines, up to the horizon. :class:`ProjectiveDepthLines` has the interface of
+:class:`DepthLines`.
+
 Depth from box height
 ---------------------
 For footage without calibration: a pedestrian of real height H metres whose box is h pixels
@@ -215,6 +227,104 @@ class DepthLines:
                 f_far = np.abs(f[bad, -1])
                 out[bad] = np.where(f_near <= f_far, near, far)
         return float(out[0]) if shape == () else out.reshape(shape)
+
+    def box_depth(self, box, *, on_error: str = "raise"):
+        """Depth of a box's (or (N, 4) boxes') bottom-centre pixel."""
+        b = np.asarray(box, dtype=float)
+        if b.shape[-1:] != (4,) or b.ndim > 2:
+            raise ValueError(f"box_depth: expected [x1, y1, x2, y2] or (N, 4), got {b.shape}")
+        return self.depth((b[..., 0] + b[..., 2]) / 2.0, b[..., 3], on_error=on_error)
+
+
+@dataclass(frozen=True)
+class ProjectiveDepthLines:
+    """Depth lines of a pinhole camera over a flat road, l(d) ~ P - d Q (see the module
+    docstring); build with :meth:`fit`, same interface as :class:`DepthLines`."""
+
+    P: tuple[float, float, float]
+    Q: tuple[float, float, float]
+    depth_range: tuple[float, float]
+
+    @classmethod
+    def fit(cls, lines: dict, depth_range: tuple[float, float] | None = None
+            ) -> ProjectiveDepthLines:
+        """Fit from ``{depth_m: (m, c)}`` lines at three (or more) distinct depths;
+        ``depth_range`` defaults to (min depth / 2, 10 * max depth)."""
+        if not isinstance(lines, dict) or len(lines) < 3:
+            raise ValueError("projective depth lines: need a dict {depth: (m, c)} of at least "
+                             f"three lines, got {lines!r}")
+        ds, ls = [], []
+        for d, line in lines.items():
+            try:
+                d = float(d)
+                m, c = (float(v) for v in line)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"depth lines: line at {d!r} must be (m, c) numbers, got "
+                                 f"{line!r}") from exc
+            if not (math.isfinite(d) and d > 0 and math.isfinite(m) and math.isfinite(c)):
+                raise ValueError(f"depth lines: depth must be > 0 and m, c finite, got "
+                                 f"{d}: ({m}, {c})")
+            ds.append(d)
+            ls.append((m, -1.0, c))
+        if len(set(ds)) != len(ds):
+            raise ValueError(f"depth lines: depths must be distinct, got {ds}")
+        n = len(ds)
+        scale = max(abs(v) for line in ls for v in line)
+        A = np.zeros((3 * n, n + 6))
+        for i, (d, line) in enumerate(zip(ds, ls, strict=True)):
+            for k in range(3):
+                A[3 * i + k, i] = line[k] / scale
+                A[3 * i + k, n + k] = -1.0
+                A[3 * i + k, n + 3 + k] = d / max(ds)
+        sv = np.linalg.svd(A)
+        z = sv[2][-1]
+        if sv[1][-2] <= 1e-9 * sv[1][0]:
+            raise ValueError("projective depth lines: the lines do not determine the model "
+                             "(two of them coincide?)")
+        P, Q = z[n:n + 3], z[n + 3:] / max(ds)
+        if depth_range is None:
+            depth_range = (min(ds) / 2.0, 10.0 * max(ds))
+        near, far = (float(v) for v in depth_range)
+        if not 0 < near < far:
+            raise ValueError(f"depth_range: expected 0 < near < far, got {depth_range}")
+        return cls(tuple(map(float, P)), tuple(map(float, Q)), (near, far))
+
+    def line_y(self, d, x):
+        """Image row of the depth-``d`` line at column ``x``."""
+        d = np.asarray(d, dtype=float)
+        a = self.P[0] - d * self.Q[0]
+        b = self.P[1] - d * self.Q[1]
+        c = self.P[2] - d * self.Q[2]
+        return -(a * np.asarray(x, dtype=float) + c) / b
+
+    def depth(self, x, y, *, on_error: str = "raise"):
+        """Depth (metres) of image point(s) (x, y); ``on_error`` as :meth:`DepthLines.depth`
+        (points beyond the horizon or outside ``depth_range``)."""
+        if on_error not in ON_ERROR:
+            raise ValueError(f"on_error: expected one of {ON_ERROR}, got {on_error!r}")
+        xs = np.asarray(x, dtype=float)
+        ys = np.asarray(y, dtype=float)
+        if xs.shape != ys.shape:
+            raise ValueError(f"depth: x {xs.shape} and y {ys.shape} differ in shape")
+        if not (np.isfinite(xs).all() and np.isfinite(ys).all()):
+            raise ValueError("depth: NaN or infinite point coordinate")
+        num = self.P[0] * xs + self.P[1] * ys + self.P[2]
+        den = self.Q[0] * xs + self.Q[1] * ys + self.Q[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d = num / den
+        near, far = self.depth_range
+        bad = ~(np.isfinite(d) & (d >= near) & (d <= far))
+        if bad.any():
+            if on_error == "raise":
+                i = int(np.flatnonzero(bad.ravel())[0])
+                raise ValueError(f"depth: point ({xs.ravel()[i]:g}, {ys.ravel()[i]:g}) is outside "
+                                 f"the calibrated depth range [{near:g}, {far:g}] m "
+                                 f"({int(bad.sum())} such point(s))")
+            if on_error == "nan":
+                d = np.where(bad, np.nan, d)
+            else:  # clip: beyond the horizon (or negative) counts as far
+                d = np.where(bad & (d > 0) & (d < near), near, np.where(bad, far, d))
+        return float(d) if np.ndim(d) == 0 else d
 
     def box_depth(self, box, *, on_error: str = "raise"):
         """Depth of a box's (or (N, 4) boxes') bottom-centre pixel."""

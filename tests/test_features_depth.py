@@ -80,3 +80,53 @@ def test_depth_from_height_of_a_projected_person():
         assert depth_from_height(box, cam, 1.7) == pytest.approx(z)
     with pytest.raises(ValueError, match="height"):
         depth_from_height([0, 10, 5, 10], cam)
+
+
+def _pinhole_lines_and_points():
+    """Lines at 10 / 40 / 80 m of a pitched, yawed pinhole camera over a flat road, and the
+    pixels of ground points at known distances along the road (between, beyond and off
+    the calibrated span, on the road and beside it)."""
+    from pystanfldcrf.simulate import SceneCamera, road_depth_lines
+
+    cam = SceneCamera(position=(0.0, -7.5, 7.0), yaw_deg=20.0, pitch_deg=16.0)
+    lines = road_depth_lines(cam, (0.0, 7.0), (10.0, 40.0, 80.0))
+    ds = np.array([12.0, 25.0, 40.0, 55.0, 70.0, 95.0, 150.0, 250.0])
+    ys = np.array([-3.0, 1.0, 3.5, 6.5])
+    pts = np.array([[d, y, 0.0] for d in ds for y in ys])
+    uv, _ = cam.project(pts)
+    return lines, uv, pts[:, 0]
+
+
+def test_projective_depth_lines_are_exact_for_a_pinhole_camera():
+    from pystanfldcrf.features import ProjectiveDepthLines
+
+    lines, uv, d = _pinhole_lines_and_points()
+    proj = ProjectiveDepthLines.fit(lines)
+    np.testing.assert_allclose(proj.depth(uv[:, 0], uv[:, 1]), d, rtol=1e-6)
+    # the lines it reproduces are the calibrated ones
+    for depth, (m, c) in lines.items():
+        np.testing.assert_allclose(proj.line_y(depth, [0.0, 300.0]), [c, m * 300.0 + c],
+                                   atol=1e-6)
+    # the paper's exponential model through the same three lines drifts between and
+    # beyond them (the reason the simulated context uses the projective model)
+    expo = DepthLines.fit(lines, depth_range=(5.0, 800.0))
+    err = np.abs(expo.depth(uv[:, 0], uv[:, 1], on_error="nan") - d)
+    assert np.nanmax(err[(d > 40) & (d < 80)]) > 2.0
+    box = [uv[5, 0] - 10, uv[5, 1] - 30, uv[5, 0] + 10, uv[5, 1]]
+    assert proj.box_depth(box) == pytest.approx(d[5], rel=1e-6)
+
+
+def test_projective_depth_lines_outside_the_range():
+    from pystanfldcrf.features import ProjectiveDepthLines
+
+    lines, uv, d = _pinhole_lines_and_points()
+    proj = ProjectiveDepthLines.fit(lines, depth_range=(5.0, 100.0))
+    far = int(np.flatnonzero(d == 150.0)[0])
+    with pytest.raises(ValueError, match="outside the calibrated depth range"):
+        proj.depth(uv[far, 0], uv[far, 1])
+    assert np.isnan(proj.depth(uv[far, 0], uv[far, 1], on_error="nan"))
+    assert proj.depth(uv[far, 0], uv[far, 1], on_error="clip") == 100.0
+    # above the horizon: no ground point at all
+    assert np.isnan(proj.depth(190.0, 0.0, on_error="nan"))
+    with pytest.raises(ValueError, match="at least three"):
+        ProjectiveDepthLines.fit({10.0: lines[10.0]})
