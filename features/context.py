@@ -33,6 +33,9 @@ from ._validate import as_box
 logger = logging.getLogger(__name__)
 
 VEHICLE_COLUMNS: list[str] = ["ncl", "ncr", "nclf", "ncrf"]
+#: beyond the paper (the simulated NTU set's two-camera context): the same four numbers of
+#: the nearest *approaching* vehicle of each side, and each side's time to arrival (s)
+APPROACHING_COLUMNS: list[str] = ["ncl_app", "ncr_app", "nclf_app", "ncrf_app", "tal", "tar"]
 EGO_VELOCITIES = ("stopped", "moving_slow", "moving_fast")
 EGO_COLUMNS: list[str] = ["ego_dep"] + [f"ego_vel_{v}" for v in EGO_VELOCITIES]
 STATIC_COLUMNS: list[str] = ["ped_crossing", "ped_sign", "stop_sign",

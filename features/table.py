@@ -11,6 +11,7 @@ import pandas as pd
 from ._validate import as_boxes, as_observed
 from .camera import Camera
 from .context import (
+    APPROACHING_COLUMNS,
     EGO_COLUMNS,
     STATIC_COLUMNS,
     VEHICLE_COLUMNS,
@@ -36,6 +37,8 @@ FEATURE_GROUPS: dict[str, list[str]] = {
     "ego": EGO_COLUMNS,
     "veh": VEHICLE_COLUMNS + EGO_COLUMNS,
     "sta": STATIC_COLUMNS,
+    # beyond the paper: approaching vehicles and their time to arrival (simulated NTU set)
+    "vta": APPROACHING_COLUMNS,
 }
 
 _SET_NAMES = ["mtn", "mtn+spa", "mtn+veh", "mtn+spa+veh", "mtn+sta", "mtn+spa+sta",

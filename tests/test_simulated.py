@@ -13,7 +13,14 @@ from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING, WINDOWS
 from pystanfldcrf.simulate import RoadLayout, simulate_scene
 from pystanfldcrf.simulated import scene_features
 from pystanfldcrf.simulated.analysis import pooled_curve, positive_context_ids
-from pystanfldcrf.simulated.context import camera_vehicle_offsets, merged_vehicle_context
+from pystanfldcrf.simulated.context import (
+    MAX_TIME_TO_ARRIVAL,
+    camera_vehicle_offsets,
+    link_tracks,
+    merged_vehicle_context,
+    time_to_arrival,
+    track_velocities,
+)
 from pystanfldcrf.simulated.experiment import GROUPS, run_order
 from pystanfldcrf.simulated.leads import (
     curve_crossing_time,
@@ -76,10 +83,11 @@ def test_pooled_curve_pools_every_sequence_per_offset():
 
 
 class _FakeCamera:
-    """CameraOffsets stand-in: given offsets, flow = 10 * camera index + vehicle index."""
+    """CameraOffsets stand-in: given offsets (and velocities), flow = 10 * camera index +
+    vehicle index."""
 
-    def __init__(self, index, offsets):
-        self.index, self.offsets = index, offsets
+    def __init__(self, index, offsets, velocity=None):
+        self.index, self.offsets, self.velocity = index, offsets, velocity
 
     def flow(self, t, i):
         return 10.0 * self.index + i
@@ -101,6 +109,47 @@ def test_merged_context_takes_the_nearest_vehicle_of_either_camera_per_side():
         merged_vehicle_context([cam1, _FakeCamera(3, [np.zeros(0)])])
 
 
+def test_approaching_context_leaves_out_vehicles_moving_away():
+    # frame 0, left side: a vehicle 3 m away driving off (-x, away from the pedestrian)
+    # and one 20 m away coming (+x at 10 m/s); right side: one 5 m away coming (-x at
+    # 5 m/s) and one 2 m away of unknown velocity (a new track: does not count)
+    cam = _FakeCamera(1, [np.array([-3.0, -20.0, 5.0, 2.0])],
+                      [np.array([-8.0, 10.0, -5.0, np.nan])])
+    np.testing.assert_allclose(merged_vehicle_context([cam])[0], [3.0, 2.0, 10.0, 13.0])
+    np.testing.assert_allclose(merged_vehicle_context([cam], vehicles="approaching")[0],
+                               [20.0, 5.0, 11.0, 12.0])
+    np.testing.assert_allclose(time_to_arrival([cam])[0], [2.0, 1.0])
+    nobody = _FakeCamera(1, [np.array([-3.0])], [np.array([-8.0])])
+    np.testing.assert_allclose(time_to_arrival([nobody])[0], [MAX_TIME_TO_ARRIVAL] * 2)
+    with pytest.raises(ValueError, match="vehicles must be"):
+        merged_vehicle_context([cam], vehicles="all")
+
+
+def test_tracks_link_boxes_by_overlap_and_give_causal_velocities():
+    # two vehicles: one sliding right by 2 px / frame (position +0.5 m / frame), one
+    # sliding left (position -1 m / frame) from frame 2 on; 15 fps
+    boxes, positions = [], []
+    for t in range(10):
+        b = [[100.0 + 2 * t, 50.0, 140.0 + 2 * t, 80.0]]
+        p = [10.0 + 0.5 * t]
+        if t >= 2:
+            b.append([300.0 - 2 * t, 60.0, 330.0 - 2 * t, 90.0])
+            p.append(80.0 - (t - 2))
+        boxes.append(np.array(b))
+        positions.append(np.array(p))
+    ids = link_tracks(boxes)
+    assert all(i[0] == ids[0][0] for i in ids)
+    assert len({int(i[1]) for i in ids[2:]}) == 1 and ids[2][1] != ids[0][0]
+    vel = track_velocities(boxes, positions, 15.0)
+    assert np.isnan(vel[2][0]) and np.isfinite(vel[3][0])  # 4 frames needed
+    np.testing.assert_allclose([v[0] for v in vel[3:]], 7.5)
+    assert np.isnan(vel[4][1]) and vel[5][1] == pytest.approx(-15.0)
+    # causal: changing a later frame leaves the earlier velocities alone
+    positions[9] = positions[9] + 100.0
+    vel2 = track_velocities(boxes, positions, 15.0)
+    np.testing.assert_allclose([v[0] for v in vel2[3:9]], 7.5)
+
+
 @pytest.fixture(scope="module")
 def rendered():
     return simulate_scene("stopping", 1, render=True)
@@ -117,21 +166,21 @@ def test_each_camera_measures_where_the_vehicles_are(rendered):
             seen = np.flatnonzero(np.isfinite(view.vehicle_boxes[t, :, 0]))
             truth = np.array([s.truth.traffic.vehicles[j].x(s.truth.t[t], layout)
                               - s.truth.ped_xy[t, 0] for j in seen])
-            # within the calibrated span (lines at 10-80 m from the camera's foot, the
-            # pedestrian about 20 m from it) each offset is close to a visible vehicle's;
-            # beyond it the exponential depth-line model is known to drift
-            for off in offsets[t][np.abs(offsets[t]) < 50.0]:
-                # (a box's bottom is the vehicle's nearest end, ~2 m from its centre; a
+            # each offset is close to a visible vehicle's, up to 150 m (the projective
+            # depth-line model is exact for the pinhole cameras; the paper's exponential
+            # one was 4-7 m off at 20-60 m)
+            for off in offsets[t][np.abs(offsets[t]) < 150.0]:
+                # (a box's bottom is the vehicle's nearer end, ~2 m from its centre; a
                 # wrong side or direction would be off by about twice the offset)
                 j = int(np.argmin(np.abs(truth - off)))
-                assert abs(truth[j] - off) < 4.0 + 0.3 * abs(off), (c, t, off, truth)
+                assert abs(truth[j] - off) < 3.5 + 0.02 * abs(off), (c, t, off, truth)
                 errors[c].append((truth[j], off))
     for c in (0, 1):
         pairs = np.array(errors[c])
         assert len(pairs) > 5
-        # the depth-line model and the box bottoms bias distances (about -20 % here) but
-        # keep their order, and the side (sign) is right
-        assert np.corrcoef(pairs.T)[0, 1] > 0.97, (c, pairs)
+        # the box bottoms bias distances by about half a vehicle length but keep their
+        # order, and the side (sign) is right
+        assert np.corrcoef(pairs.T)[0, 1] > 0.995, (c, pairs)
         far = np.abs(pairs[:, 0]) > 5.0
         assert (np.sign(pairs[far, 0]) == np.sign(pairs[far, 1])).all(), (c, pairs)
 
@@ -235,7 +284,7 @@ def test_quick_full_protocol_selects_by_mt_and_resumes(tmp_path, capsys):
     capsys.readouterr()
     assert main(args + ["--resume"]) == 0
     printed = capsys.readouterr().out
-    assert printed.count("[reused]") == 3
+    assert printed.count("[reused]") == 4
     again = json.loads((out / "results.json").read_text())
     assert again["systems"] == first["systems"]
     assert "Systems reused from earlier runs" in (out / "README.md").read_text()

@@ -9,8 +9,12 @@ road (``road_direction``). A vehicle's *signed offset* from the pedestrian is th
 
     offset = direction * (d_vehicle - d_pedestrian)    (metres along the road, +x)
 
-in the world frame, whichever camera measured it. Its speed proxy is the mean Farneback
-flow magnitude inside its box (pixels / frame, pedestrian box excluded), as in the paper.
+in the world frame, whichever camera measured it. The depth lines are fitted by the exact
+projective model of a pinhole camera over a flat road
+(:class:`pystanfldcrf.features.ProjectiveDepthLines`, :data:`DEPTH_MODEL`) rather than the
+paper's exponential model, which misplaces the far vehicles that matter here. Its speed
+proxy is the mean Farneback flow magnitude inside its box (pixels / frame, pedestrian box
+excluded), as in the paper.
 
 Merging: per frame, the vehicles of every camera are pooled; those with offset < 0 are on
 the pedestrian's left (a pedestrian facing the road, +y, has -x on the left), the others
@@ -24,6 +28,17 @@ This replaces the paper's image-left / image-right split, which has no common me
 across two cameras looking in opposite directions; with one camera looking along the road
 past the pedestrian, "left / right of the pedestrian in the world" is what the image split
 measures too.
+
+Which vehicle is "nearest" (``vehicles``): ``"nearest"`` takes every vehicle of a side,
+approaching or already past the pedestrian; ``"approaching"`` only those moving towards
+the pedestrian. The direction of travel comes from the same observations: each camera's
+detections are linked into tracks frame to frame (greedy, by box overlap), and a track's
+velocity along the road is the least-squares slope of its depth-line positions over its
+last :data:`VELOCITY_FRAMES` frames (causal: frames up to t only; unknown for tracks
+younger than :data:`MIN_TRACK_FRAMES` frames, which then do not count as approaching).
+:func:`time_to_arrival` turns the same tracks into the time (s) until the nearest
+approaching vehicle of each side reaches the pedestrian (distance / approach speed; a
+representation beyond the paper's four numbers).
 """
 
 from __future__ import annotations
@@ -32,9 +47,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..features import DepthLines, flow_speeds, smooth_track
+from ..features import DepthLines, ProjectiveDepthLines, flow_speeds, smooth_track
 from ..features.context import VEHICLE_COLUMNS
 from ..simulate import CameraView, road_direction
+
+#: depth-line model of the vehicle context: "projective" (exact for a pinhole camera over
+#: a flat road, from the same three calibrated lines; beyond the paper) or "exponential"
+#: (the paper's model, which places vehicles 10-20 % too near between the lines at 40 and
+#: 80 m and beyond 80 m hardly at all: reports/simulated/diagnostics.md)
+DEPTH_MODEL = "projective"
+#: frames of a track's history whose positions give its velocity (least-squares slope)
+VELOCITY_FRAMES = 8
+#: a track needs this many frames before its velocity (and direction) counts
+MIN_TRACK_FRAMES = 4
+#: a vehicle approaches when it moves towards the pedestrian faster than this (m/s)
+MIN_APPROACH_SPEED = 1.0
+#: box overlap (intersection over union) that links a detection to the previous frame's
+MIN_TRACK_IOU = 0.2
+#: time to arrival (s) when no vehicle approaches on a side, and its upper bound
+MAX_TIME_TO_ARRIVAL = 10.0
+#: which vehicles of a side the context's "nearest" is taken over (see the docstring)
+VEHICLE_CHOICES = ("nearest", "approaching")
 
 #: pixels of context around a box for its flow field (flow_speeds' default is 48; on these
 #: 384 x 216 frames 24 gives the same speeds to 0.01 px / frame at a third of the cost)
@@ -51,6 +84,9 @@ class CameraOffsets:
     offsets: list[np.ndarray]
     boxes: list[np.ndarray]
     ped: np.ndarray  # (T, 4) smoothed pedestrian boxes (excluded from the vehicles' flow)
+    #: per frame (V_t,) velocity along +x (m/s) of each vehicle from its track, NaN while
+    #: the track is younger than MIN_TRACK_FRAMES
+    velocity: list[np.ndarray] | None = None
 
     def flow(self, t: int, i: int) -> float:
         """Speed proxy of vehicle ``i`` of frame ``t``: mean Farneback flow magnitude in its
@@ -60,13 +96,14 @@ class CameraOffsets:
                                  self.boxes[t][i:i + 1], [self.ped[t]], margin=FLOW_MARGIN)[0])
 
 
-def camera_vehicle_offsets(view: CameraView) -> CameraOffsets:
+def camera_vehicle_offsets(view: CameraView, fps: float = 15.0) -> CameraOffsets:
     """Offsets of the vehicles one camera sees (see :class:`CameraOffsets`), from its
-    detections and depth lines only. Needs the rendered frames (for the flow)."""
+    detections and depth lines only (``fps``: frame rate, for the tracks' velocities).
+    Needs the rendered frames (for the flow)."""
     if view.frames is None:
         raise ValueError("camera view without rendered frames: the vehicles' speed proxies "
                          "need them (simulate_scene(..., render=True))")
-    lines = DepthLines.fit(view.depth_lines)
+    lines = depth_lines(view.depth_lines)
     direction = road_direction(view.camera)
     ped = smooth_track(view.ped_boxes, view.ped_observed)
     ped_depth = np.atleast_1d(lines.box_depth(ped, on_error="clip"))
@@ -74,37 +111,134 @@ def camera_vehicle_offsets(view: CameraView) -> CameraOffsets:
     stacked = np.concatenate([b.reshape(-1, 4) for b in per_frame])
     depth = (np.atleast_1d(lines.box_depth(stacked, on_error="nan")) if len(stacked)
              else np.zeros(0))
-    offsets, boxes, k = [], [], 0
+    offsets, boxes, positions, k = [], [], [], 0
     for t, b in enumerate(per_frame):
         d = depth[k:k + len(b)]
         k += len(b)
         keep = np.isfinite(d)
         offsets.append(direction * (d[keep] - ped_depth[t]))
         boxes.append(b[keep])
-    return CameraOffsets(view, offsets, boxes, ped)
+        positions.append(direction * d[keep])  # metres along +x from the camera's foot
+    velocity = track_velocities(boxes, positions, fps)
+    return CameraOffsets(view, offsets, boxes, ped, velocity)
 
 
-def merged_vehicle_context(per_camera: list[CameraOffsets], with_flow: bool = True
-                           ) -> np.ndarray:
-    """(T, 4) ncl, ncr, nclf, ncrf from one or more cameras (see the module docstring);
-    the flow is computed for the chosen vehicles only (0 with ``with_flow=False``)."""
+def depth_lines(lines: dict, model: str | None = None):
+    """The depth-line calibration ``{depth: (m, c)}`` as a fitted model (``model``:
+    :data:`DEPTH_MODEL` by default)."""
+    model = DEPTH_MODEL if model is None else model
+    if model == "projective":
+        return ProjectiveDepthLines.fit(lines)
+    if model == "exponential":
+        return DepthLines.fit(lines)
+    raise ValueError(f"depth model must be 'projective' or 'exponential', got {model!r}")
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a), len(b)) intersection over union of two sets of boxes."""
+    iw = np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
+    ih = np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
+    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    return inter / (area_a[:, None] + area_b[None, :] - inter)
+
+
+def link_tracks(boxes: list[np.ndarray]) -> list[np.ndarray]:
+    """Track id of every detection (per frame an int array matching ``boxes[t]``): greedy
+    matching by descending box overlap with the previous frame's detections (IoU at least
+    :data:`MIN_TRACK_IOU`); unmatched detections start new tracks."""
+    ids: list[np.ndarray] = []
+    next_id = 0
+    for t, b in enumerate(boxes):
+        cur = np.full(len(b), -1, int)
+        if t > 0 and len(b) and len(boxes[t - 1]):
+            iou = _iou(boxes[t - 1], b)
+            for flat in np.argsort(-iou, axis=None):
+                i, j = np.unravel_index(flat, iou.shape)
+                if iou[i, j] < MIN_TRACK_IOU:
+                    break
+                if cur[j] < 0 and ids[t - 1][i] >= 0 and ids[t - 1][i] not in cur:
+                    cur[j] = ids[t - 1][i]
+        for j in np.flatnonzero(cur < 0):
+            cur[j] = next_id
+            next_id += 1
+        ids.append(cur)
+    return ids
+
+
+def track_velocities(boxes: list[np.ndarray], positions: list[np.ndarray], fps: float
+                     ) -> list[np.ndarray]:
+    """Per frame (V_t,) velocity (m/s along +x) of each detection from its track's last
+    :data:`VELOCITY_FRAMES` positions (least-squares slope; NaN for tracks younger than
+    :data:`MIN_TRACK_FRAMES` frames). Causal: frame t uses frames <= t only."""
+    ids = link_tracks(boxes)
+    history: dict[int, list[tuple[int, float]]] = {}
+    out = []
+    for t, (tid, pos) in enumerate(zip(ids, positions, strict=True)):
+        vel = np.full(len(tid), np.nan)
+        for j, (i, p) in enumerate(zip(tid, pos, strict=True)):
+            h = history.setdefault(int(i), [])
+            h.append((t, float(p)))
+            del h[:-VELOCITY_FRAMES]
+            if len(h) >= MIN_TRACK_FRAMES:
+                ts = np.array([f for f, _ in h], float) / fps
+                xs = np.array([x for _, x in h])
+                ts -= ts.mean()
+                vel[j] = float(ts @ (xs - xs.mean()) / (ts @ ts))
+        out.append(vel)
+    return out
+
+
+def _candidates(cam: CameraOffsets, t: int, side: int, vehicles: str) -> np.ndarray:
+    """Indices of the vehicles of frame ``t`` on ``side`` (0 left, 1 right) that count."""
+    o = cam.offsets[t]
+    sel = o < 0 if side == 0 else o >= 0
+    if vehicles == "approaching":
+        if cam.velocity is None:
+            raise ValueError("vehicles='approaching' needs the tracks' velocities")
+        v = cam.velocity[t]
+        towards = (v > MIN_APPROACH_SPEED) if side == 0 else (v < -MIN_APPROACH_SPEED)
+        sel &= np.isfinite(v) & towards
+    return np.flatnonzero(sel)
+
+
+def _nearest(per_camera: list[CameraOffsets], t: int, side: int, vehicles: str
+             ) -> tuple[float, int, int] | None:
+    """(distance, camera, index) of the nearest counting vehicle of a side, or None."""
+    best = None
+    for c, cam in enumerate(per_camera):
+        sel = _candidates(cam, t, side, vehicles)
+        if sel.size:
+            o = cam.offsets[t]
+            i = int(sel[np.argmin(np.abs(o[sel]))])
+            if best is None or abs(o[i]) < best[0]:
+                best = (abs(float(o[i])), c, i)
+    return best
+
+
+def _check_cameras(per_camera: list[CameraOffsets], vehicles: str, who: str) -> int:
     if not per_camera:
-        raise ValueError("merged_vehicle_context: no camera given")
+        raise ValueError(f"{who}: no camera given")
+    if vehicles not in VEHICLE_CHOICES:
+        raise ValueError(f"{who}: vehicles must be one of {VEHICLE_CHOICES}, got {vehicles!r}")
     n = len(per_camera[0].offsets)
     if any(len(c.offsets) != n for c in per_camera):
-        raise ValueError("merged_vehicle_context: the cameras cover different frame counts")
+        raise ValueError(f"{who}: the cameras cover different frame counts")
+    return n
+
+
+def merged_vehicle_context(per_camera: list[CameraOffsets], with_flow: bool = True,
+                           vehicles: str = "nearest") -> np.ndarray:
+    """(T, 4) ncl, ncr, nclf, ncrf from one or more cameras (see the module docstring);
+    the flow is computed for the chosen vehicles only (0 with ``with_flow=False``);
+    ``vehicles`` says which vehicles "nearest" is taken over (:data:`VEHICLE_CHOICES`)."""
+    n = _check_cameras(per_camera, vehicles, "merged_vehicle_context")
     out = np.empty((n, 4))
     for t in range(n):
         row = [-1.0, -1.0, 0.0, 0.0]
-        for side, pick in ((0, lambda o: o < 0), (1, lambda o: o >= 0)):
-            best = None
-            for c, cam in enumerate(per_camera):
-                o = cam.offsets[t]
-                sel = np.flatnonzero(pick(o))
-                if sel.size:
-                    i = int(sel[np.argmin(np.abs(o[sel]))])
-                    if best is None or abs(o[i]) < best[0]:
-                        best = (abs(float(o[i])), c, i)
+        for side in (0, 1):
+            best = _nearest(per_camera, t, side, vehicles)
             if best is not None:
                 row[side] = best[0]
                 row[2 + side] = per_camera[best[1]].flow(t, best[2]) if with_flow else 0.0
@@ -112,5 +246,21 @@ def merged_vehicle_context(per_camera: list[CameraOffsets], with_flow: bool = Tr
     return out
 
 
-__all__ = ["VEHICLE_COLUMNS", "CameraOffsets", "camera_vehicle_offsets",
-           "merged_vehicle_context"]
+def time_to_arrival(per_camera: list[CameraOffsets]) -> np.ndarray:
+    """(T, 2) seconds until the nearest approaching vehicle on the left / right reaches
+    the pedestrian (its distance over its approach speed, both from its track), clipped to
+    [0, MAX_TIME_TO_ARRIVAL]; MAX_TIME_TO_ARRIVAL without one."""
+    n = _check_cameras(per_camera, "approaching", "time_to_arrival")
+    out = np.full((n, 2), MAX_TIME_TO_ARRIVAL)
+    for t in range(n):
+        for side in (0, 1):
+            best = _nearest(per_camera, t, side, "approaching")
+            if best is not None:
+                speed = abs(float(per_camera[best[1]].velocity[t][best[2]]))
+                out[t, side] = min(best[0] / speed, MAX_TIME_TO_ARRIVAL)
+    return out
+
+
+__all__ = ["DEPTH_MODEL", "MAX_TIME_TO_ARRIVAL", "VEHICLE_CHOICES", "VEHICLE_COLUMNS",
+           "CameraOffsets", "camera_vehicle_offsets", "depth_lines", "link_tracks",
+           "merged_vehicle_context", "time_to_arrival", "track_velocities"]

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..evaluation import stratified_group_kfold
 from ..features import feature_columns
+from ..features.context import APPROACHING_COLUMNS
 from .scenes import SceneRecord, camera_columns
 
 
@@ -36,12 +37,15 @@ def ridge_logistic(X: np.ndarray, y: np.ndarray, lam: float = 1.0, n_iter: int =
 
 
 def probe_columns(records: list[SceneRecord]) -> dict[str, list[str]]:
-    """Feature groups of the probe: merged context, each camera's context, motion."""
+    """Feature groups of the probe: merged context, each camera's context, the approaching
+    vehicles' context with times to arrival (beyond the paper), motion."""
     cols = records[0].table.columns
     groups = {"ntu": feature_columns("ntu", cols)}
     for name in ("A", "B"):
         if all(c in cols for c in camera_columns(name)):
             groups[f"camera {name}"] = camera_columns(name)
+    if all(c in cols for c in APPROACHING_COLUMNS):
+        groups["vta"] = list(APPROACHING_COLUMNS)
     groups["mtn"] = feature_columns("mtn", cols)
     return groups
 

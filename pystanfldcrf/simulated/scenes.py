@@ -9,7 +9,12 @@
   and road mask;
 - the NTU vehicle context ``ncl, ncr, nclf, ncrf`` merged from both cameras
   (:mod:`.context`), and each camera's own nearest distances as ``ncl_A, ncr_A, ncl_B,
-  ncr_B`` (for the single-frame probe; no system uses them).
+  ncr_B`` (for the single-frame probe; no system uses them);
+- beyond the paper (:data:`pystanfldcrf.features.context.APPROACHING_COLUMNS`, group
+  "vta"): the same four numbers of the nearest *approaching* vehicle of each side
+  (``ncl_app, ncr_app, nclf_app, ncrf_app``) and each side's time to arrival ``tal, tar``
+  (s), from the same detections, depth lines and flow, the direction of travel from the
+  vehicles' tracks.
 
 Ground truth of the simulator (world positions, decisions, traffic) never enters a table;
 it only defines the sequence type and event frame, as annotations do for real data, and
@@ -28,9 +33,9 @@ import numpy as np
 import pandas as pd
 
 from ..features import Camera, track_features
-from ..features.context import VEHICLE_COLUMNS
+from ..features.context import APPROACHING_COLUMNS, VEHICLE_COLUMNS
 from ..simulate import CAMERA_NAMES, RoadLayout, Scene, SimulationConfig, simulate_scene
-from .context import camera_vehicle_offsets, merged_vehicle_context
+from .context import camera_vehicle_offsets, merged_vehicle_context, time_to_arrival
 
 #: the camera whose detections give the pedestrian's motion and spatial features
 PEDESTRIAN_CAMERA = 0
@@ -53,10 +58,14 @@ def scene_features(scene: Scene) -> pd.DataFrame:
     table = track_features(view.ped_boxes, view.ped_observed,
                            camera=Camera(cam.fx, cam.fy, cam.cx, cam.cy),
                            road_masks=view.road_mask)
-    per_camera = [camera_vehicle_offsets(v) for v in scene.views]
+    per_camera = [camera_vehicle_offsets(v, scene.fps) for v in scene.views]
     merged = merged_vehicle_context(per_camera)
     for j, c in enumerate(VEHICLE_COLUMNS):
         table[c] = merged[:, j]
+    approaching = np.column_stack([merged_vehicle_context(per_camera, vehicles="approaching"),
+                                   time_to_arrival(per_camera)])
+    for j, c in enumerate(APPROACHING_COLUMNS):
+        table[c] = approaching[:, j]
     for name, obs in zip(_names(len(scene.views)), per_camera, strict=True):
         single = merged_vehicle_context([obs], with_flow=False)
         for j, c in enumerate(camera_columns(name)):
