@@ -26,9 +26,14 @@ POSITIVE_CONTEXT_FRACTION = 0.5
 #: the paired comparisons of lead time: (base, other) -> "other vs base"
 LEAD_COMPARISONS = (("FLDCRF-mtn", "FLDCRF-mtn+spa"), ("FLDCRF-mtn+spa", "FLDCRF-mtn+spa+veh"),
                     ("FLDCRF-mtn", "FLDCRF-mtn+spa+veh"),
-                    ("LSTM-mtn+spa+veh", "FLDCRF-mtn+spa+veh"))
+                    ("LSTM-mtn+spa+veh", "FLDCRF-mtn+spa+veh"),
+                    ("FLDCRF-mtn+spa", "FLDCRF-mtn+spa+vta"),
+                    ("FLDCRF-mtn+spa+veh", "FLDCRF-mtn+spa+vta"),
+                    ("LSTM-mtn+spa+veh", "FLDCRF-mtn+spa+vta"))
 #: the claim of the issue / the paper: vehicle context advances the prediction of stopping
 KEY_COMPARISON = "FLDCRF-mtn+spa+veh vs FLDCRF-mtn+spa"
+#: the same claim for the context beyond the paper (approaching vehicles, time to arrival)
+BEYOND_COMPARISON = "FLDCRF-mtn+spa+vta vs FLDCRF-mtn+spa"
 
 
 def positive_context_ids(records: list[SceneRecord], fps: float = 15.0) -> list[str]:
@@ -136,7 +141,8 @@ def analyse(records: list[SceneRecord], runs: dict[str, SystemRun], seed: int = 
                  [k for k, v in lanes.items() if v == 1]))}
     windows = {}
     for base, other in (("LSTM-mtn+spa+veh", "FLDCRF-mtn+spa+veh"),
-                        ("FLDCRF-mtn+spa", "FLDCRF-mtn+spa+veh")):
+                        ("FLDCRF-mtn+spa", "FLDCRF-mtn+spa+veh"),
+                        ("FLDCRF-mtn+spa", "FLDCRF-mtn+spa+vta")):
         if base in runs and other in runs:
             windows[f"{other} vs {base}"] = {
                 w: {k: vars(d) for k, d in paired_bootstrap(runs[other].scored,
@@ -150,6 +156,6 @@ def analyse(records: list[SceneRecord], runs: dict[str, SystemRun], seed: int = 
             "window_differences": windows}
 
 
-__all__ = ["ACCURACY_LEVEL", "KEY_COMPARISON", "LEAD_COMPARISONS",
+__all__ = ["ACCURACY_LEVEL", "BEYOND_COMPARISON", "KEY_COMPARISON", "LEAD_COMPARISONS",
            "POSITIVE_CONTEXT_FRACTION", "analyse", "pooled_curve", "positive_context_ids",
            "selection_summary"]

@@ -6,7 +6,8 @@ One code path for both entry points:
   scenes, pred_ahead = 30, nested 5 x 4 CV through
   :func:`pystanfldcrf.evaluation.run_nested_cv` over the paper's FLDCRF grid (1/1 .. 1/6,
   2/1 .. 2/3) selected by mt, FLDCRF-(mtn), -(mtn+spa), -(mtn+spa+veh) and
-  LSTM-(mtn+spa+veh) on the same features;
+  LSTM-(mtn+spa+veh) on the same features, and beyond the paper FLDCRF-(mtn+spa+vta)
+  (approaching vehicles and their time to arrival instead of the paper's four numbers);
 - :meth:`ExperimentConfig.demo`: the same scenes and labels, one fixed FLDCRF setting and
   5-fold CV (the protocol's single-setting mode), the three FLDCRF systems only, so that
   ``pystanfldcrf demo`` stays within a few minutes.
@@ -37,15 +38,26 @@ from ..evaluation.metrics import ScoredSequences
 from ..evaluation.records import fingerprint, load_record, record_path, save_record
 from ..features import feature_columns
 from ..simulate import SimulationConfig
+from ..structure import PARAM_GROUPS
 from .fitcache import CachedFamily
 from .scenes import SceneRecord
 
 logger = logging.getLogger(__name__)
 
-#: the paper's NTU systems, in report order
+#: the paper's NTU systems and, beyond the paper, FLDCRF-mtn+spa+vta (the context of
+#: approaching vehicles with their time to arrival, chosen on the inner cross-validation:
+#: reports/simulated/diagnostics.md), in report order
 NTU_SYSTEMS: tuple[tuple[str, str], ...] = (
     ("fldcrf", "mtn"), ("fldcrf", "mtn+spa"), ("fldcrf", "mtn+spa+veh"),
-    ("lstm", "mtn+spa+veh"))
+    ("fldcrf", "mtn+spa+vta"), ("lstm", "mtn+spa+veh"))
+#: the paper's three FLDCRF systems (the demo's)
+PAPER_FLDCRF_SYSTEMS: tuple[tuple[str, str], ...] = (
+    ("fldcrf", "mtn"), ("fldcrf", "mtn+spa"), ("fldcrf", "mtn+spa+veh"))
+#: prior variance of the FLDCRF transition weights on the simulated set (the other groups
+#: keep ``sigma2``), chosen before the full run on the inner cross-validation by the
+#: paper's selection metric (benchmarks/sim_diagnostics.py, reports/simulated/diagnostics.md):
+#: with 1.0 the learned transitions are so sticky that the filter turns to not-crossing late
+SIM_TRANSITION_SIGMA2 = 0.1
 #: window groups of the NTU-style results
 GROUPS: dict[str, tuple[str, ...]] = {"crossing": ("crossing",), "stopping": ("stopping",),
                                       "overall": ("crossing", "stopping")}
@@ -70,6 +82,8 @@ class ExperimentConfig:
     n_inner: int = 4  # 0: single-setting mode (no inner loop, nothing selected)
     pred_ahead: int = 30
     sigma2: float = 1.0
+    #: prior variance of the FLDCRF transition weights (None: ``sigma2`` like the others)
+    transition_sigma2: float | None = SIM_TRANSITION_SIGMA2
     jobs: int = 1
     quick: bool = False
     mode: str = "full"
@@ -80,14 +94,14 @@ class ExperimentConfig:
 
     @classmethod
     def demo(cls, seed: int = 0, jobs: int = 2) -> ExperimentConfig:
-        return cls(seed=seed, jobs=jobs, systems=NTU_SYSTEMS[:3],
+        return cls(seed=seed, jobs=jobs, systems=PAPER_FLDCRF_SYSTEMS,
                    settings={"fldcrf": [dict(DEMO_SETTING)]}, n_inner=0, mode="demo")
 
     @classmethod
     def quick_config(cls, seed: int = 0, jobs: int = 1, mode: str = "demo"
                      ) -> ExperimentConfig:
         """A reduced run through every stage (tests, CI): 6 + 6 scenes, 2 folds."""
-        return cls(seed=seed, n_crossing=6, n_stopping=6, systems=NTU_SYSTEMS[:3],
+        return cls(seed=seed, n_crossing=6, n_stopping=6, systems=PAPER_FLDCRF_SYSTEMS,
                    settings={"fldcrf": [{"n_layers": 1, "n_states": 1}]}, n_outer=2,
                    n_inner=0, jobs=jobs, quick=True, mode=mode)
 
@@ -99,14 +113,27 @@ class ExperimentConfig:
     def protocol(self) -> dict:
         """What the numbers depend on (fingerprinted with each system's record)."""
         return {"n_outer": self.n_outer, "n_inner": self.n_inner, "seed": self.seed,
-                "pred_ahead": self.pred_ahead, "sigma2": self.sigma2, "quick": self.quick,
+                "pred_ahead": self.pred_ahead, "sigma2": self.sigma2,
+                "transition_sigma2": self.transition_sigma2, "quick": self.quick,
                 "counts": [self.n_crossing, self.n_stopping], "selection": "mt",
                 "mt_window": list(NTU_MT_WINDOW)}
 
 
+def fldcrf_sigma2(cfg: ExperimentConfig) -> float | dict[str, float]:
+    """The FLDCRF prior variances of the experiment: ``sigma2``, or a dict with the
+    transition weights' own (the other groups default to 1.0 in the estimator)."""
+    if cfg.transition_sigma2 is None:
+        return cfg.sigma2
+    out = {} if cfg.sigma2 == 1.0 else {g: cfg.sigma2 for g in PARAM_GROUPS}
+    out["transition"] = cfg.transition_sigma2
+    return out
+
+
 def family_of(model: str, cfg: ExperimentConfig):
     """The model family of ``model`` with the experiment's options."""
-    return get_family("fldcrf", sigma2=cfg.sigma2) if model == "fldcrf" else get_family(model)
+    if model == "fldcrf":
+        return get_family("fldcrf", sigma2=fldcrf_sigma2(cfg))
+    return get_family(model)
 
 
 def cv_data(records: list[SceneRecord], feature_set: str, pred_ahead: int = 30,
@@ -196,7 +223,8 @@ def run_order(systems: tuple[tuple[str, str], ...]) -> list[tuple[str, str]]:
     """The order systems are run in: the two FLDCRFs the paper's vehicle-context claim
     compares first, then the LSTM on the same features, then the rest, so that a run cut
     short has the comparisons that matter most."""
-    first = [("fldcrf", "mtn+spa+veh"), ("fldcrf", "mtn+spa"), ("lstm", "mtn+spa+veh")]
+    first = [("fldcrf", "mtn+spa+veh"), ("fldcrf", "mtn+spa"), ("fldcrf", "mtn+spa+vta"),
+             ("lstm", "mtn+spa+veh")]
     return [s for s in first if s in systems] + [s for s in systems if s not in first]
 
 
@@ -207,7 +235,7 @@ def simulation_parameters(sim: SimulationConfig) -> dict:
     return d
 
 
-__all__ = ["DEMO_SETTING", "GROUPS", "NTU_MT_WINDOW", "NTU_SYSTEMS", "ExperimentConfig",
-           "SystemRun",
-           "compile_fldcrf", "cv_data", "data_hash", "family_of", "run_order", "run_system",
+__all__ = ["DEMO_SETTING", "GROUPS", "NTU_MT_WINDOW", "NTU_SYSTEMS", "PAPER_FLDCRF_SYSTEMS",
+           "SIM_TRANSITION_SIGMA2", "ExperimentConfig", "SystemRun", "compile_fldcrf",
+           "cv_data", "data_hash", "family_of", "fldcrf_sigma2", "run_order", "run_system",
            "simulation_parameters"]

@@ -6,7 +6,12 @@ from __future__ import annotations
 import math
 
 from ..evaluation import WINDOWS
-from .analysis import ACCURACY_LEVEL, KEY_COMPARISON, POSITIVE_CONTEXT_FRACTION
+from .analysis import (
+    ACCURACY_LEVEL,
+    BEYOND_COMPARISON,
+    KEY_COMPARISON,
+    POSITIVE_CONTEXT_FRACTION,
+)
 
 
 def fmt(v, digits: int = 1) -> str:
@@ -31,33 +36,44 @@ def window_lines(systems: dict[str, dict]) -> list[str]:
     return lines
 
 
-def verdict(p: dict) -> list[str]:
-    """The done criterion of the issue: does vehicle context advance stopping?"""
-    c = p["analysis"]["comparisons_stopping_lead"].get(KEY_COMPARISON)
-    if not c or c["mean_s"] is None:
-        return ["**Result:** FLDCRF-mtn+spa+veh and FLDCRF-mtn+spa have not both run yet.", ""]
+def _advance_text(c: dict) -> str:
     lo, hi = c["ci95_s"]
     if lo > 0:
-        what = (f"predicts stopping **earlier** than FLDCRF-mtn+spa: mean lead-time gain "
+        return (f"predicts stopping **earlier** than FLDCRF-mtn+spa: mean lead-time gain "
                 f"{c['mean_s']:+.2f} s, 95% paired-bootstrap CI {lo:+.2f} .. {hi:+.2f} s, "
                 "above 0")
-    elif hi < 0:
-        what = (f"predicts stopping **later** than FLDCRF-mtn+spa: mean lead-time change "
+    if hi < 0:
+        return (f"predicts stopping **later** than FLDCRF-mtn+spa: mean lead-time change "
                 f"{c['mean_s']:+.2f} s, 95% CI {lo:+.2f} .. {hi:+.2f} s")
-    else:
-        what = (f"does **not measurably** predict stopping earlier than FLDCRF-mtn+spa: mean "
-                f"lead-time change {c['mean_s']:+.2f} s, 95% CI {lo:+.2f} .. {hi:+.2f} s "
-                "(includes 0)")
-    return [f"**Result:** on the simulated NTU set, FLDCRF-mtn+spa+veh {what}, over "
-            f"{c['n']} stopping sequences (earlier / same / later: {c['earlier']} / "
-            f"{c['same']} / {c['later']}); the paper: about 0.5 s earlier on NTU.", ""]
+    return (f"does **not measurably** predict stopping earlier than FLDCRF-mtn+spa: mean "
+            f"lead-time change {c['mean_s']:+.2f} s, 95% CI {lo:+.2f} .. {hi:+.2f} s "
+            "(includes 0)")
+
+
+def verdict(p: dict) -> list[str]:
+    """The done criterion of the issue: does vehicle context advance stopping?"""
+    comps = p["analysis"]["comparisons_stopping_lead"]
+    c = comps.get(KEY_COMPARISON)
+    if not c or c["mean_s"] is None:
+        return ["**Result:** FLDCRF-mtn+spa+veh and FLDCRF-mtn+spa have not both run yet.", ""]
+    out = [f"**Result:** on the simulated NTU set, FLDCRF-mtn+spa+veh (the paper's four "
+           f"context numbers) {_advance_text(c)}, over {c['n']} stopping sequences (earlier / "
+           f"same / later: {c['earlier']} / {c['same']} / {c['later']}); the paper: about "
+           "0.5 s earlier on NTU.", ""]
+    b = comps.get(BEYOND_COMPARISON)
+    if b and b["mean_s"] is not None:
+        out += [f"Beyond the paper, FLDCRF-mtn+spa+vta (the approaching vehicles' four "
+                f"numbers and times to arrival, from the same perception) {_advance_text(b)} "
+                f"(earlier / same / later: {b['earlier']} / {b['same']} / {b['later']}).", ""]
+    return out
 
 
 def paper_lines(p: dict) -> list[str]:
     """The paper's NTU statements beside ours."""
     a = p["analysis"]["systems"]
     msv, ms = a.get("FLDCRF-mtn+spa+veh", {}), a.get("FLDCRF-mtn+spa", {})
-    lstm = a.get("LSTM-mtn+spa+veh", {})
+    lstm, vta = a.get("LSTM-mtn+spa+veh", {}), a.get("FLDCRF-mtn+spa+vta", {})
+    beyond = p["analysis"]["comparisons_stopping_lead"].get(BEYOND_COMPARISON)
     systems = p["systems"]
     key = p["analysis"]["comparisons_stopping_lead"].get(KEY_COMPARISON)
     key_pos = p["analysis"]["comparisons_stopping_lead_positive_context"].get(KEY_COMPARISON)
@@ -105,9 +121,22 @@ def paper_lines(p: dict) -> list[str]:
          f"/ {mt(msv)}"),
         ("mean validation mt, LSTM", "1.3508", mt(lstm)),
     ]
+    if vta:
+        rows += [
+            ("beyond the paper: FLDCRF-mtn+spa+vta vs FLDCRF-ms, all stopping sequences", "-",
+             f"{fmt(beyond['mean_s'], 2)} s, CI {_ci(beyond)}" if beyond else "-"),
+            (f"beyond the paper: FLDCRF-mtn+spa+vta keeps {lvl} % stopping accuracy from "
+             "(all stopping)", "-", acc_from(vta, "all")),
+            ("beyond the paper: FLDCRF-mtn+spa+vta mean P(stop) stays > 0.6 from", "-",
+             fmt(vta.get("p_stop_06_from_s_all"), 2) + " s before"),
+            ("beyond the paper: crossing accuracy, 2-0 s (FLDCRF-mtn+spa+vta)", "-",
+             f"{crossing('FLDCRF-mtn+spa+vta')} %"),
+            ("beyond the paper: mean validation mt, FLDCRF-mtn+spa+vta", "-", mt(vta)),
+        ]
     lines = ["## The paper's NTU statements beside ours", "",
              "msv = mtn+spa+veh, ms = mtn+spa; the paper's values from "
-             "`../shared/docs/paper-results.md` (NTU); never tuned to.", "",
+             "`../shared/docs/paper-results.md` (NTU); never tuned to. Rows marked beyond "
+             "the paper: FLDCRF-mtn+spa+vta, a context the paper does not have.", "",
              "| statement | paper (NTU) | here (simulated) |", "|---|---|---|"]
     lines += [f"| {a_} | {b} | {c} |" for a_, b, c in rows]
     return lines + [""]
@@ -157,9 +186,22 @@ def setup_lines(p: dict) -> list[str]:
         "(`pystanfldcrf.simulated.context`): each vehicle's distance along the road from "
         "the depth lines of the camera that sees it (lines across the road at "
         f"{'/'.join(f'{d:g}' for d in sim['depth_line_distances'])} m from each camera's "
-        "foot), its side (the pedestrian's left = -x, right = +x) from that camera's "
-        "calibrated direction, its speed proxy from Farneback optical flow in its box; per "
-        "side the nearest vehicle of either camera.",
+        "foot, fitted by the exact projective model of a pinhole camera over a flat road, "
+        "`pystanfldcrf.features.ProjectiveDepthLines`, where the paper's exponential model "
+        "placed vehicles 4-7 m too near at 20-60 m and could not place those beyond about "
+        "80 m: `diagnostics.md`), its side (the pedestrian's left = -x, right = +x) from "
+        "that camera's calibrated direction, its speed proxy from Farneback optical flow in "
+        "its box; per side the nearest vehicle of either camera, approaching or already "
+        "past (the paper's definition).",
+        "- Beyond the paper, FLDCRF-mtn+spa+vta: the same four numbers of the nearest "
+        "*approaching* vehicle of each side (ncl_app, ncr_app, nclf_app, ncrf_app) and each "
+        "side's time to arrival (tal, tar = distance / approach speed, at most 10 s), the "
+        "direction and speed of travel from each camera's detections linked into tracks "
+        "(box overlap) and the slope of their depth-line positions over 8 frames. Chosen, "
+        "with the transition prior below, before this run on the inner cross-validation "
+        "by a rule fixed in advance (`diagnostics.md`, `benchmarks/sim_diagnostics.py`): "
+        "the paper's nearest vehicle is one moving towards the pedestrian in only about "
+        "half of the frames before the event.",
         f"- Of the {crit['n']} stopping pedestrians, {crit['near_lane']['n']} stopped for a "
         "near-lane vehicle (seen at the decision by camera A / B / any: "
         + " / ".join(str(crit['near_lane']['visible_at_decision'][k]) for k in ("A", "B", "any"))
@@ -212,7 +254,11 @@ def protocol_lines(p: dict) -> list[str]:
     return ["## Protocol", "",
             f"Training labels with pred_ahead = {pr['pred_ahead_frames']} frames "
             f"({pr['pred_ahead_frames'] / 15:.1f} s: stopping sequences are not-crossing from "
-            "then on); " + cv + f"; sigma2 = {pr['sigma2']}. Every sequence is predicted "
+            "then on); " + cv + f"; FLDCRF prior variance sigma2 = {pr['sigma2']}"
+            + (f", transition weights {pr['transition_sigma2']:g} (chosen on the inner "
+               "cross-validation before this run: `diagnostics.md`)"
+               if pr.get("transition_sigma2") is not None else "")
+            + ". Every sequence is predicted "
             "online (filtered probabilities) by a model that never saw it. Systems: "
             + ", ".join(p["systems"]) + " (the same feature tables).", ""]
 
@@ -348,6 +394,7 @@ def probe_lines(p: dict) -> list[str]:
     names = {"ntu": "merged context (ncl, ncr, nclf, ncrf)",
              "camera A": "camera A's ncl, ncr", "camera B": "camera B's ncl, ncr",
              "mtn": "motion (27)",
+             "vta": "beyond the paper: approaching vehicles + times to arrival (6)",
              "true approaching": "true approaching vehicles (4 numbers, ground truth)"}
     lines = ["## How much does one frame of context tell?", "",
              "Cross-validated accuracy (%) of a ridge logistic regression telling the stopping "
@@ -365,13 +412,14 @@ def probe_lines(p: dict) -> list[str]:
                      + f" | {fmt(row['true_margin'])} |")
     lines += ["", "What the paper's four numbers cannot carry, whatever the cameras see: the "
               "direction of travel (ncl / ncr are the nearest vehicle on each side, "
-              "approaching or already past), the speed in m/s (the flow magnitude in pixels "
-              "per frame falls with the distance and mixes approach with image expansion), "
-              "the lane (a vehicle in the far lane matters later than one in the near lane) "
-              "and the second-nearest vehicle; and the exponential depth-line model "
-              "underestimates distances between and beyond the calibrated lines "
-              "(`tests/test_simulated.py` measures about -20 % at 40-70 m). The rule "
-              "the pedestrians follow thresholds a time margin that needs all of these.", ""]
+              "approaching or already past: in the 2 s before the event it approaches in "
+              "about half of the frames, `diagnostics.md`), the speed in m/s (the flow "
+              "magnitude in pixels per frame falls with the distance: rank correlation with "
+              "the distance about -0.9), the lane (a vehicle in the far lane matters later "
+              "than one in the near lane) and the second-nearest vehicle. The rule the "
+              "pedestrians follow thresholds a time margin that needs all of these; the "
+              "approaching vehicles' times to arrival (beyond the paper) carry part of it.",
+              ""]
     return lines
 
 
