@@ -376,6 +376,57 @@ def md_table(rows: list[dict], fmt: str = "{:.1f}") -> str:
     return "\n".join(out)
 
 
+def summary_lines(per: dict, pr: dict, sel: dict | None) -> list[str]:
+    """What the three measurements say, in numbers taken from them."""
+    rows = {(r["camera"], r["true distance (m)"]): r for r in per["depth"]}
+    mid = [rows[k] for k in rows if k[1] in ("20-40", "40-60")]
+    exp_mid = max(abs(r["offset error, exponential lines: median (m)"]) for r in mid)
+    proj_all = max(abs(r["offset error, projective lines: median (m)"]) for r in per["depth"])
+    far = [r for r in per["depth"] if r["true distance (m)"].startswith("80")]
+    near = {r["side"]: r["of which approaching (%)"] for r in per["choice"]
+            if r["nearest taken over"] == "nearest"}
+    out = ["## Summary", "",
+           f"- **Depth lines (a defect of our perception, fixed):** the paper's exponential "
+           f"model through the lines at 10 / 40 / 80 m placed vehicles up to "
+           f"{exp_mid:.1f} m off (median) at 20-60 m from the pedestrian and "
+           + ("could place none of those beyond 80 m" if far and all(
+               r["without a depth (%)"] > 99 for r in far) else "few beyond 80 m")
+           + f"; the projective model of the same lines is within {proj_all:.1f} m (median) "
+           "at every distance, so the simulated context now uses it.",
+           f"- **Which vehicle is nearest (the paper's definition, kept):** the nearest "
+           f"vehicle on a side is moving towards the pedestrian in only "
+           f"{near.get('left (ncl)', float('nan')):.0f} % (left) / "
+           f"{near.get('right (ncr)', float('nan')):.0f} % (right) of the frames of the 2 s "
+           "before the event; the others have already passed. Its flow (pixels / frame) "
+           f"has rank correlation {per['flow_distance_spearman']:+.2f} with its distance: "
+           "it says how near, hardly how fast.",
+           "- **One frame** (part 2): the approaching vehicles' four numbers with the times "
+           "to arrival tell stopping from crossing about as well as the same numbers from "
+           "the simulator's state; the paper's four numbers less well."]
+    if sel is not None:
+        runs = sel["runs"]
+        s2 = sel["transition_sigma2"]
+        out.append(
+            f"- **Dynamics:** with transition prior variance 1.0 the inner-validation mt is "
+            f"{runs['mtn+spa | paper | 1']['mt']:.3f} (mtn+spa) / "
+            f"{runs['mtn+spa+veh | paper | 1']['mt']:.3f} (mtn+spa+veh), with 0.1 "
+            f"{runs['mtn+spa | paper | 0.1']['mt']:.3f} / "
+            f"{runs['mtn+spa+veh | paper | 0.1']['mt']:.3f}; the inner stopping lead of "
+            f"mtn+spa+veh goes from {runs['mtn+spa+veh | paper | 1']['lead_s']:.2f} to "
+            f"{runs['mtn+spa+veh | paper | 0.1']['lead_s']:.2f} s: the sticky transitions "
+            "of the default prior delay the turn to not-crossing. Chosen: "
+            f"{s2:g} for every simulated FLDCRF system.")
+        out.append(
+            f"- **Context** (at {s2:g}): inner mt paper "
+            f"{runs[f'mtn+spa+veh | paper | {s2:g}']['mt']:.3f}, approaching "
+            f"{runs[f'mtn+spa+veh | approaching | {s2:g}']['mt']:.3f}, approaching + times "
+            f"to arrival {runs[f'mtn+spa+veh | approaching+tta | {s2:g}']['mt']:.3f}; chosen "
+            f"`{sel['context']}`"
+            + (", run in the full protocol as FLDCRF-mtn+spa+vta (beyond the paper) beside "
+               "the paper's FLDCRF-mtn+spa+veh." if sel["context"] != "paper" else "."))
+    return out + [""]
+
+
 def report(per: dict, pr: dict, sel: dict | None, command: str, wall: float,
            load: tuple) -> str:
     parts = ["# Simulated NTU: why the vehicle context does (not) advance the FLDCRF's "
@@ -385,6 +436,7 @@ def report(per: dict, pr: dict, sel: dict | None, command: str, wall: float,
              "shared machine). The scenes of `pystanfldcrf demo --full` (35 crossing + 35 "
              "stopping, seed 0). What each part measures, and the selection rule fixed "
              "before it ran: `benchmarks/sim_diagnostics.py`'s docstring.", "",
+             *summary_lines(per, pr, sel),
              "## 1. Perception against the simulator's truth", "",
              "Every vehicle detection of each camera (all frames), matched to the vehicle it "
              "was drawn from, binned by its true distance from the pedestrian along the "

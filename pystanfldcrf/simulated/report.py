@@ -142,6 +142,20 @@ def paper_lines(p: dict) -> list[str]:
     return lines + [""]
 
 
+def _beyond_lines() -> list[str]:
+    return [
+        "- Beyond the paper, FLDCRF-mtn+spa+vta: the same four numbers of the nearest "
+        "*approaching* vehicle of each side (ncl_app, ncr_app, nclf_app, ncrf_app) and each "
+        "side's time to arrival (tal, tar = distance / approach speed, at most 10 s), the "
+        "direction and speed of travel from each camera's detections linked into tracks "
+        "(box overlap) and the slope of their depth-line positions over 8 frames. Chosen, "
+        "with the transition prior below, before this run on the inner cross-validation "
+        "by a rule fixed in advance (`reports/simulated/diagnostics.md`, "
+        "`benchmarks/sim_diagnostics.py`): the paper's nearest vehicle is one moving "
+        "towards the pedestrian in only about half of the frames before the event.",
+    ]
+
+
 def setup_lines(p: dict) -> list[str]:
     """Cameras, scenes, perception and the simulator's parameters."""
     pr, sim = p["protocol"], p["protocol"]["simulation"]
@@ -179,29 +193,20 @@ def setup_lines(p: dict) -> list[str]:
         f"({pr['simulation_draws_per_scene_mean']:.1f} draws per scene on average).",
         "- Perception from the rendered frames, noisy detections and the calibration only: "
         f"pedestrian boxes of camera A ({100 * pr['observed_fraction_mean']:.1f}% of frames "
-        "detected; both cameras see the pedestrian from about 20 m, and one fixed camera "
-        "keeps the image direction of a crossing the same in every sequence), Kalman "
-        "smoothing + interpolation, motion (27) and spatial context from "
-        "the road mask (3); vehicle context ncl/ncr/nclf/ncrf merged from both cameras "
-        "(`pystanfldcrf.simulated.context`): each vehicle's distance along the road from "
-        "the depth lines of the camera that sees it (lines across the road at "
-        f"{'/'.join(f'{d:g}' for d in sim['depth_line_distances'])} m from each camera's "
-        "foot, fitted by the exact projective model of a pinhole camera over a flat road, "
-        "`pystanfldcrf.features.ProjectiveDepthLines`, where the paper's exponential model "
-        "placed vehicles 4-7 m too near at 20-60 m and could not place those beyond about "
-        "80 m: `diagnostics.md`), its side (the pedestrian's left = -x, right = +x) from "
-        "that camera's calibrated direction, its speed proxy from Farneback optical flow in "
-        "its box; per side the nearest vehicle of either camera, approaching or already "
-        "past (the paper's definition).",
-        "- Beyond the paper, FLDCRF-mtn+spa+vta: the same four numbers of the nearest "
-        "*approaching* vehicle of each side (ncl_app, ncr_app, nclf_app, ncrf_app) and each "
-        "side's time to arrival (tal, tar = distance / approach speed, at most 10 s), the "
-        "direction and speed of travel from each camera's detections linked into tracks "
-        "(box overlap) and the slope of their depth-line positions over 8 frames. Chosen, "
-        "with the transition prior below, before this run on the inner cross-validation "
-        "by a rule fixed in advance (`diagnostics.md`, `benchmarks/sim_diagnostics.py`): "
-        "the paper's nearest vehicle is one moving towards the pedestrian in only about "
-        "half of the frames before the event.",
+        "detected; both cameras see the pedestrian from about 20 m, and one fixed camera keeps the"
+        " image direction of a crossing the same in every sequence), Kalman smoothing + "
+        "interpolation, motion (27) and spatial context from the road mask (3); vehicle context "
+        "ncl/ncr/nclf/ncrf merged from both cameras (`pystanfldcrf.simulated.context`): each "
+        "vehicle's distance along the road from the depth lines of the camera that sees it (lines "
+        f"across the road at {'/'.join(f'{d:g}' for d in sim['depth_line_distances'])} m from each "
+        "camera's foot, fitted by the exact projective model of a pinhole camera over a flat road,"
+        " `pystanfldcrf.features.ProjectiveDepthLines`, where the paper's exponential model placed"
+        " vehicles 4-7 m off at 20-60 m and could not place those beyond about 80 m: "
+        "`reports/simulated/diagnostics.md`), its side (the pedestrian's left = -x, right = +x) "
+        "from that camera's calibrated direction, its speed proxy from Farneback optical flow in "
+        "its box; per side the nearest vehicle of either camera, approaching or already past (the "
+        "paper's definition).",
+        *(_beyond_lines() if "FLDCRF-mtn+spa+vta" in pr["systems_planned"] else []),
         f"- Of the {crit['n']} stopping pedestrians, {crit['near_lane']['n']} stopped for a "
         "near-lane vehicle (seen at the decision by camera A / B / any: "
         + " / ".join(str(crit['near_lane']['visible_at_decision'][k]) for k in ("A", "B", "any"))
@@ -256,7 +261,7 @@ def protocol_lines(p: dict) -> list[str]:
             f"({pr['pred_ahead_frames'] / 15:.1f} s: stopping sequences are not-crossing from "
             "then on); " + cv + f"; FLDCRF prior variance sigma2 = {pr['sigma2']}"
             + (f", transition weights {pr['transition_sigma2']:g} (chosen on the inner "
-               "cross-validation before this run: `diagnostics.md`)"
+               "cross-validation before this run: `reports/simulated/diagnostics.md`)"
                if pr.get("transition_sigma2") is not None else "")
             + ". Every sequence is predicted "
             "online (filtered probabilities) by a model that never saw it. Systems: "
@@ -413,12 +418,13 @@ def probe_lines(p: dict) -> list[str]:
     lines += ["", "What the paper's four numbers cannot carry, whatever the cameras see: the "
               "direction of travel (ncl / ncr are the nearest vehicle on each side, "
               "approaching or already past: in the 2 s before the event it approaches in "
-              "about half of the frames, `diagnostics.md`), the speed in m/s (the flow "
-              "magnitude in pixels per frame falls with the distance: rank correlation with "
-              "the distance about -0.9), the lane (a vehicle in the far lane matters later "
-              "than one in the near lane) and the second-nearest vehicle. The rule the "
-              "pedestrians follow thresholds a time margin that needs all of these; the "
-              "approaching vehicles' times to arrival (beyond the paper) carry part of it.",
+              "about half of the frames, `reports/simulated/diagnostics.md`), the speed in "
+              "m/s (the flow magnitude in pixels per frame falls with the distance: rank "
+              "correlation with the distance about -0.9), the lane (a vehicle in the far "
+              "lane matters later than one in the near lane) and the second-nearest "
+              "vehicle. The rule the pedestrians follow thresholds a time margin that needs "
+              "all of these; the approaching vehicles' times to arrival (beyond the paper) "
+              "carry part of it.",
               ""]
     return lines
 
