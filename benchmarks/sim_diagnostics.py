@@ -55,8 +55,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pystanfldcrf.datasets.jaad_sequences import training_labels
 from pystanfldcrf.evaluation import CVData, aligned_table, get_family, nested_folds
+from pystanfldcrf.evaluation.labels import training_labels
 from pystanfldcrf.evaluation.metrics import ScoredSequences, mt_components
 from pystanfldcrf.features import feature_columns
 from pystanfldcrf.features.context import APPROACHING_COLUMNS
