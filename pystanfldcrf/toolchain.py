@@ -278,6 +278,29 @@ def _atomic_publish(tmp: Path, final: Path) -> None:
         shutil.rmtree(tmp, ignore_errors=True) if tmp.is_dir() else tmp.unlink(missing_ok=True)
 
 
+@contextlib.contextmanager
+def _staged(final: Path, stem: str, *, member: str | None = None,
+            replace: bool = False) -> Iterator[Path]:
+    """A fresh hidden folder beside ``final`` to build in. When the block succeeds the
+    folder (or its file ``member``) is published as ``final`` (an existing ``final``
+    removed first when ``replace``); the folder is removed either way."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".{stem}-", dir=final.parent))
+    try:
+        yield tmp
+        if replace and final.exists():
+            shutil.rmtree(final)
+        _atomic_publish(tmp / member if member else tmp, final)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _compiled(stan_file: Path, exe: Path, source: Path, start: float) -> BuildResult:
+    """The BuildResult of a fresh compile (logged with its time)."""
+    seconds = time.perf_counter() - start
+    log.info("%s compiled in %.1f s", stan_file.name, seconds)
+    return BuildResult(exe, source, True, seconds)
+
+
 def build_frontend(*, force: bool = False, threads: bool = False) -> Path:
     """Compile the CmdStan-compatible front end once; returns its object file."""
     obj = _frontend_object(threads)
@@ -366,8 +389,7 @@ def _model_object(path: Path, includes: list[Path], incs: list[Path], threads: b
         if obj.exists():
             return obj
         hdir = _httpstan_dir()
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=obj.parent))
-        try:
+        with _staged(obj, path.stem, member="model.o") as tmp:
             log.info("Compiling Stan program %s (first time for this source: ~30-60 s)",
                      path.name)
             hpp = tmp / f"{path.stem}.hpp"
@@ -381,9 +403,6 @@ def _model_object(path: Path, includes: list[Path], incs: list[Path], threads: b
                 _run(["g++", *_cxxflags(threads), f"-I{hdir / 'include'}", *pre, "-x", "c++",
                       "-c", str(hpp),
                       "-o", str(tmp / "model.o")], f"compiling the C++ of {path.name}")
-            _atomic_publish(tmp / "model.o", obj)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
     return obj
 
 
@@ -448,21 +467,13 @@ def build(stan_file: str | os.PathLike[str], *, force: bool = False,
         obj = _model_object(path, includes, incs, threads, header)
         frontend = build_frontend(threads=threads)
         hdir = _httpstan_dir()
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=final.parent))
-        try:
+        with _staged(final, path.stem, replace=force) as tmp:
             _run(["g++", "-O3", "-pthread", str(frontend), str(obj), "-o",
                   str(tmp / path.stem), f"-L{hdir / 'lib'}", *LIBS, *_RUNPATH],
                   f"linking {path.name}")
             _copy_shared_libraries(hdir / "lib", tmp)
             shutil.copy2(path, tmp / path.name)
-            if force and final.exists():
-                shutil.rmtree(final)
-            _atomic_publish(tmp, final)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-    seconds = time.perf_counter() - start
-    log.info("%s compiled in %.1f s", path.name, seconds)
-    return BuildResult(exe, path, True, seconds)
+    return _compiled(path, exe, path, start)
 
 
 def _include_name(inc: Path, folders: list[Path]) -> Path:
@@ -534,8 +545,7 @@ def build_cmdstan(stan_file: str | os.PathLike[str], *, force: bool = False,
         if exe.exists() and not force:
             log.info("%s: reusing the build of another process", path.name)
             return BuildResult(exe, final / path.name, False, time.perf_counter() - start)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=final.parent))
-        try:
+        with _staged(final, path.stem, replace=force) as tmp:
             shutil.copy2(path, tmp / path.name)
             for inc in includes:
                 target = tmp / _include_name(inc, [path.parent, *incs])
@@ -554,14 +564,7 @@ def build_cmdstan(stan_file: str | os.PathLike[str], *, force: bool = False,
             if not (tmp / path.stem).exists():
                 raise StanCompileError(f"CmdStan ({home}) reported success for {path} but "
                                        f"wrote no executable")
-            if force and final.exists():
-                shutil.rmtree(final)
-            _atomic_publish(tmp, final)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-    seconds = time.perf_counter() - start
-    log.info("%s compiled in %.1f s", path.name, seconds)
-    return BuildResult(exe, final / path.name, True, seconds)
+    return _compiled(path, exe, final / path.name, start)
 
 
 def compile(stan_file: str | os.PathLike[str], *, force: bool = False,  # noqa: A001
