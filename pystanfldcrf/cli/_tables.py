@@ -1,8 +1,7 @@
-"""`pystanfldcrf fit`: train an FLDCRF on a per-frame table and save it.
-
-Also holds what the table commands (fit, predict, evaluate, stan-data) share: the column
-and feature options, the model settings options, the model file with the table's column
-names, and the error handling (message naming the file / column / option, exit 1).
+"""What the table commands (fit, predict, evaluate, stan-data) share: the column and
+feature options, the model settings options (checked by the estimator, reported by option),
+the model file with the table's column names, and the error handling (message naming the
+file / column / option, exit 1).
 """
 
 from __future__ import annotations
@@ -11,34 +10,20 @@ import argparse
 import functools
 import json
 import logging
+import re
 import sys
-import time
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from pystanfldcrf.tables import (
     Columns,
     SequenceTable,
     TableError,
-    check_output_path,
     read_table,
     select_features,
     to_sequences,
 )
-
-EPILOG = """examples:
-  pystanfldcrf fit tracks.csv --prefix mtn_ --layers 2 --states 3 -o model.json
-  pystanfldcrf fit tracks.parquet --feature-set mtn+veh --restarts 3 --sigma2 0.5 -o m.json
-  pystanfldcrf fit tracks.csv --features speed,dist --layers 1 --states 1 -o lccrf.json
-
-The table has one row per frame: a sequence id (--id-col, default seq), a frame number
-(--frame-col, default frame), an integer label (--label-col, default label; e.g. 0 = not
-crossing, 1 = crossing) and feature columns (default: every other column).
-"""
 
 #: key of the model file that records the table layout used in training
 TABLE_KEY = "table"
@@ -123,65 +108,72 @@ def _parse_states(text: str) -> int | list[int]:
     except ValueError:
         raise TableError(f"--states {text!r}: expected an integer or comma-separated "
                          "integers (one per layer)") from None
-    if not values or any(v < 1 for v in values):
-        raise TableError(f"--states {text!r}: every number of states must be >= 1")
+    if not values:
+        raise TableError(f"--states {text!r}: expected at least one number of states")
     return values[0] if len(values) == 1 else values
 
 
 def _parse_sigma2(text: str) -> float | dict[str, float]:
-    from pystanfldcrf.structure import PARAM_GROUPS
     text = str(text)
     try:
         if "=" not in text:
-            value: float | dict[str, float] = float(text)
-            values = [value]
-        else:
-            value = {}
-            for part in text.split(","):
-                key, _, v = part.partition("=")
-                key = key.strip()
-                if key not in PARAM_GROUPS:
-                    raise TableError(f"--sigma2: unknown parameter group {key!r} (known: "
-                                     f"{', '.join(PARAM_GROUPS)})")
-                value[key] = float(v)
-            values = list(value.values())
-    except ValueError as exc:
-        if isinstance(exc, TableError):
-            raise
+            return float(text)
+        value = {}
+        for part in text.split(","):
+            key, _, v = part.partition("=")
+            value[key.strip()] = float(v)
+        return value
+    except ValueError:
         raise TableError(f"--sigma2 {text!r}: expected a number or group=number pairs"
                          ) from None
-    if not all(np.isfinite(v) and v > 0 for v in values):
-        raise TableError(f"--sigma2 {text!r}: prior variances must be positive and finite")
-    return value
+
+
+#: the option of each estimator setting the model and training options set
+OPTION_OF_SETTING: dict[str, str] = {
+    "n_layers": "--layers", "n_states": "--states", "partition": "--partition",
+    "sigma2": "--sigma2", "n_restarts": "--restarts", "algorithm": "--algorithm",
+    "max_iter": "--max-iter", "init_scale": "--init-scale", "tol_rel_grad": "--tol-rel-grad",
+    "tol_rel_obj": "--tol-rel-obj",
+}
 
 
 def model_settings(args: argparse.Namespace) -> dict[str, Any]:
-    """FLDCRF constructor arguments from the model (and training) options."""
-    if args.layers < 1:
-        raise TableError(f"--layers must be >= 1, got {args.layers}")
-    states = _parse_states(args.states)
-    if isinstance(states, list) and len(states) != args.layers:
-        raise TableError(f"--states {args.states!r} has {len(states)} entries but --layers "
-                         f"is {args.layers}")
+    """FLDCRF constructor arguments from the model (and training) options, as given: the
+    estimator checks them (:func:`new_model`)."""
     out: dict[str, Any] = {
-        "n_layers": args.layers, "n_states": states, "partition": args.partition,
-        "sigma2": _parse_sigma2(args.sigma2), "standardize": not args.no_standardize,
+        "n_layers": args.layers, "n_states": _parse_states(args.states),
+        "partition": args.partition, "sigma2": _parse_sigma2(args.sigma2),
+        "standardize": not args.no_standardize,
     }
     if hasattr(args, "restarts"):
-        if args.restarts < 1:
-            raise TableError(f"--restarts must be >= 1, got {args.restarts}")
-        if args.max_iter < 1:
-            raise TableError(f"--max-iter must be >= 1, got {args.max_iter}")
-        if not args.init_scale > 0:
-            raise TableError(f"--init-scale must be > 0, got {args.init_scale}")
-        for option, value in (("--tol-rel-grad", args.tol_rel_grad),
-                              ("--tol-rel-obj", args.tol_rel_obj)):
-            if value is not None and not (np.isfinite(value) and value > 0):
-                raise TableError(f"{option} must be > 0, got {value:g}")
         out.update(n_restarts=args.restarts, algorithm=args.algorithm, max_iter=args.max_iter,
                    random_state=args.seed, init_scale=args.init_scale,
                    tol_rel_grad=args.tol_rel_grad, tol_rel_obj=args.tol_rel_obj)
     return out
+
+
+def new_model(args: argparse.Namespace) -> Any:
+    """An FLDCRF of the model (and training) options, its settings checked by the estimator
+    before any data is read; a bad setting is reported by its option and the value given
+    (TableError)."""
+    from pystanfldcrf import FLDCRF
+    from pystanfldcrf.estimator import SettingError
+
+    model = FLDCRF(**model_settings(args))
+    try:
+        model.check_settings()
+    except SettingError as exc:
+        option = OPTION_OF_SETTING.get(exc.setting)
+        if option is None:
+            raise
+        given = getattr(args, option.lstrip("-").replace("-", "_"))
+        given = f"{given:g}" if isinstance(given, float) else given
+        message = str(exc)
+        for setting, other in OPTION_OF_SETTING.items():   # other settings by their option
+            if setting != exc.setting:
+                message = re.sub(rf"\b{setting}\b=?", f"{other} ", message).replace("  ", " ")
+        raise TableError(f"{option} {given}: {message}") from None
+    return model
 
 
 def columns_from_args(args: argparse.Namespace, stored: dict[str, str] | None = None
@@ -241,6 +233,29 @@ def read_sequences(path: str, features: Callable[[Any], list[str]], columns: Col
     return to_sequences(df, features(df), columns, source=path, **kwargs)
 
 
+def training_sequences(args: argparse.Namespace, columns: Columns) -> SequenceTable:
+    """The labelled sequences of ``args.table`` with the columns of the feature options,
+    checked to be trainable (two classes, ...)."""
+    data = read_sequences(args.table,
+                          lambda df: features_from_args(df, args, columns, args.table),
+                          columns, labels="required", events="ignore")
+    data.check_trainable()
+    return data
+
+
+def model_sequences(args: argparse.Namespace, **kwargs: Any) -> tuple[Any, SequenceTable]:
+    """(model, sequences): the model file ``args.model`` and the sequences of ``args.table``
+    with the columns it was trained on (or those of the options); ``kwargs`` as for
+    :func:`pystanfldcrf.tables.to_sequences` (labels, events)."""
+    model, meta = load_model(args.model)
+    columns = columns_from_args(args, meta.get("columns"))
+    data = read_sequences(
+        args.table,
+        lambda df: features_for_model(df, args, columns, model, meta, args.table, args.model),
+        columns, **kwargs)
+    return model, data
+
+
 # --------------------------------------------------------------- model file
 def save_model(model: Any, path: Path, table: dict[str, Any]) -> None:
     """FLDCRF.save with the table layout (feature and key column names) as metadata."""
@@ -280,66 +295,3 @@ def reports_errors(func: Callable[[argparse.Namespace], int]
             print(f"error: {exc}", file=sys.stderr)
             return 1
     return wrapper
-
-
-# --------------------------------------------------------------------- fit
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "fit", help="train an FLDCRF on a per-frame table (CSV or Parquet)",
-        description="Train an FLDCRF with Stan's optimizer on a per-frame table and save "
-                    "it (a versioned JSON file that also records the table's column names).",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("table", metavar="TABLE", help="training table (.csv, .parquet)")
-    p.add_argument("-o", "--output", required=True, metavar="MODEL",
-                   help="model file to write (JSON)")
-    add_feature_options(p)
-    add_table_options(p)
-    add_model_options(p)
-    add_training_options(p)
-    p.set_defaults(func=run)
-
-
-@reports_errors
-def run(args: argparse.Namespace) -> int:
-    from pystanfldcrf import FLDCRF
-    from pystanfldcrf.model import ConvergenceWarning
-
-    out = check_output_path(args.output, "-o/--output", table=False)
-    settings = model_settings(args)
-    columns = columns_from_args(args)
-    data = read_sequences(args.table,
-                          lambda df: features_from_args(df, args, columns, args.table),
-                          columns, labels="required", events="ignore")
-    data.check_trainable()
-    classes = data.classes()
-    print(f"{args.table}: {len(data.ids)} sequences, {data.n_frames} frames, "
-          f"{len(data.features)} features, classes {classes.tolist()}")
-    model = FLDCRF(**settings)
-    print(f"training {model!r} (the first run compiles the Stan program, about a minute)",
-          flush=True)
-    t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ConvergenceWarning)
-        model.fit(data.X, data.y)
-    seconds = time.perf_counter() - t0
-    for w in caught:
-        if not issubclass(w.category, ConvergenceWarning):
-            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-    for run_ in model.restarts_:
-        state = "converged" if run_["converged"] else "NOT converged"
-        print(f"  start {run_['restart'] + 1}/{len(model.restarts_)}: objective "
-              f"{run_['objective']:.6f}, {run_['n_iter']} iterations, {state} "
-              f"({run_['reason']}), {run_['seconds']:.2f} s")
-    print(f"objective {model.objective_:.6f} (log posterior, nats), iterations "
-          f"{model.n_iter_}, converged: {'yes' if model.converged_ else 'no'}, "
-          f"time {seconds:.2f} s")
-    if not model.converged_:
-        print(f"warning: the optimizer did not converge: {model.termination_} (raise "
-              "--max-iter, or try --restarts)", file=sys.stderr)
-        if args.require_converged:
-            print(f"error: --require-converged: {out} not written", file=sys.stderr)
-            return 1
-    save_model(model, out, {"features": data.features, "columns": columns.as_dict(),
-                            "source": str(args.table)})
-    print(f"wrote {out}")
-    return 0

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import sys
 import time
 from pathlib import Path
 
-from .reproduce import with_executor
+from . import _experiments as ex
 
 EPILOG = """examples:
   pystanfldcrf benchmark jaad-crossing --jobs 2                  # -> reports/benchmark/
@@ -31,32 +30,22 @@ def register(subparsers) -> None:
                        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     j.add_argument("--subset", choices=("beh", "all", "both"), default="both",
                    help="JAAD_beh, JAAD_all or both (default)")
-    j.add_argument("--data", default=None,
-                   help="JAAD folder (default: $JAAD_ROOT, else ../shared/data/JAAD)")
-    j.add_argument("--out", default=None,
-                   help="output folder (default reports/benchmark, reports/benchmark/quick "
-                        "with --quick)")
-    j.add_argument("--models", default="fldcrf,logreg",
-                   help="comma-separated: fldcrf, logreg (default both)")
+    ex.add_experiment_options(
+        j, out="reports/benchmark", models="fldcrf,logreg",
+        quick="the first videos of each split and reduced grids (CI)",
+        models_help="comma-separated: fldcrf, logreg (default both)",
+        seed_help="seed of the fits", cache_help="cache of the parsed annotations and of our "
+                                                 "features")
     j.add_argument("--inputs", default=None,
                    help="comma-separated input sets for every model: box+speed (the "
                         "benchmark's), mtn, mtn+veh (ours, from the same 16 frames); default "
                         "fldcrf: box+speed,mtn+veh; logreg: all three")
-    j.add_argument("--jobs", type=int, default=1, help="parallel fit processes (default 1)")
-    j.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
-                   help="run the fits on a Dask cluster (tcp://HOST:8786) or 'local' for a "
-                        "LocalCluster of --jobs workers")
     j.add_argument("--fldcrf-grid", default=None, metavar="L/N,...",
                    help="FLDCRF settings as layers/states per label (default 1/1,1/2,2/2)")
     j.add_argument("--merge", action="store_true",
                    help="keep the other subsets of an existing OUT/results.json (a report "
                         "made in pieces: --subset beh, then --subset all --merge)")
-    j.add_argument("--quick", action="store_true",
-                   help="the first videos of each split and reduced grids (CI)")
-    j.add_argument("--seed", type=int, default=0, help="seed of the fits")
-    j.add_argument("--cache-dir", default=None,
-                   help="cache of the parsed annotations and of our features")
-    j.set_defaults(func=with_executor(run_crossing))
+    j.set_defaults(func=ex.with_executor(run_crossing))
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -88,19 +77,14 @@ def run_crossing(args) -> int:
     from ..benchmark.run import DEFAULT_SYSTEMS, run_benchmark
     from ..machine import machine_description
 
-    if args.jobs < 1:
-        print("error: --jobs must be at least 1", file=sys.stderr)
-        return 2
-    models = [m.strip() for m in args.models.split(",") if m.strip()]
-    inputs = tuple(s.strip() for s in (args.inputs or "").split(",") if s.strip())
+    models = ex.comma_list(args.models)
+    inputs = tuple(ex.comma_list(args.inputs))
     if not models or (args.inputs is not None and not inputs):
         print("error: --models and --inputs must name at least one each", file=sys.stderr)
         return 2
     subsets = ("beh", "all") if args.subset == "both" else (args.subset,)
     out = args.out or ("reports/benchmark/quick" if args.quick else "reports/benchmark")
-    argv = sys.argv[sys.argv.index("jaad-crossing") + 1:] if "jaad-crossing" in sys.argv \
-        else []
-    command = " ".join(["pystanfldcrf benchmark jaad-crossing", *map(shlex.quote, argv)])
+    command = ex.command_line("pystanfldcrf benchmark jaad-crossing")
 
     def progress(total, desc):
         return tqdm(total=total, desc=desc, unit="task", dynamic_ncols=True)

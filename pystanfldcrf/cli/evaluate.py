@@ -18,13 +18,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pystanfldcrf.cli.fit import (
+from pystanfldcrf.cli._tables import (
     add_feature_options,
     add_table_options,
-    columns_from_args,
-    features_for_model,
-    load_model,
-    read_sequences,
+    model_sequences,
     reports_errors,
 )
 from pystanfldcrf.cli.predict import sequence_proba
@@ -180,12 +177,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.fps > 0:
         raise TableError(f"--fps must be positive, got {args.fps}")
     out = _check_output_dir(args.output)
-    model, meta = load_model(args.model)
-    columns = columns_from_args(args, meta.get("columns"))
-    data = read_sequences(
-        args.table,
-        lambda df: features_for_model(df, args, columns, model, meta, args.table, args.model),
-        columns, labels="optional", events="ignore" if args.no_events else "auto")
+    model, data = model_sequences(args, labels="optional",
+                                  events="ignore" if args.no_events else "auto")
     proba = sequence_proba(model, data, args.mode)
     parent = out.absolute().parent
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))

@@ -6,13 +6,10 @@ import argparse
 
 import numpy as np
 
-from pystanfldcrf.cli.fit import (
+from pystanfldcrf.cli._tables import (
     add_feature_options,
     add_table_options,
-    columns_from_args,
-    features_for_model,
-    load_model,
-    read_sequences,
+    model_sequences,
     reports_errors,
 )
 from pystanfldcrf.tables import check_output_path, predictions_frame, write_table
@@ -65,12 +62,7 @@ def predict_table(model, data, mode: str) -> tuple[list[np.ndarray], list[np.nda
 @reports_errors
 def run(args: argparse.Namespace) -> int:
     out = check_output_path(args.output, "-o/--output")
-    model, meta = load_model(args.model)
-    columns = columns_from_args(args, meta.get("columns"))
-    data = read_sequences(
-        args.table,
-        lambda df: features_for_model(df, args, columns, model, meta, args.table, args.model),
-        columns, labels="ignore", events="ignore")
+    model, data = model_sequences(args, labels="ignore", events="ignore")
     proba, predicted = predict_table(model, data, args.mode)
     frame = predictions_frame(data, proba, model.classes_.tolist(), predicted)
     write_table(frame, out)

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 import time
 
 from ..evaluation import records
+from . import _experiments as ex
 
 EPILOG = """examples:
   pystanfldcrf reproduce jaad --jobs 2                 # full protocol -> reports/jaad/
@@ -28,28 +28,17 @@ def register(subparsers) -> None:
     sub = p.add_subparsers(dest="dataset", metavar="DATASET")
     j = sub.add_parser("jaad", help="the JAAD benchmark", epilog=EPILOG,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    j.add_argument("--data", default=None,
-                   help="JAAD folder (default: $JAAD_ROOT, else ../shared/data/JAAD)")
+    ex.add_experiment_options(
+        j, out="reports/jaad", models="fldcrf",
+        quick="reduced grid, folds and sequences (CI); every stage still runs",
+        models_help="comma-separated model families (default fldcrf; e.g. fldcrf,lstm)",
+        seed_help="seed of draws, folds and fits", cache_help="cache of the parsed annotations")
     j.add_argument("--sequences", choices=("paper", "all"), default="paper",
                    help="paper: seeded draw of the paper's counts (default); all: every "
                         "eligible sequence")
-    j.add_argument("--jobs", type=int, default=1, help="parallel fit processes (default 1)")
-    j.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
-                   help="run the fits on a Dask cluster: a scheduler address "
-                        "(tcp://HOST:8786) or 'local' for a LocalCluster of --jobs workers "
-                        "(default: local processes)")
-    j.add_argument("--quick", action="store_true",
-                   help="reduced grid, folds and sequences (CI); every stage still runs")
-    j.add_argument("--out", default=None,
-                   help="output folder (default reports/jaad, or reports/jaad/quick with "
-                        "--quick)")
-    j.add_argument("--models", default="fldcrf",
-                   help="comma-separated model families (default fldcrf; e.g. fldcrf,lstm)")
     j.add_argument("--systems", default=None,
                    help="comma-separated feature sets (default: mtn,mtn+veh,mtn+veh+sta for "
                         "fldcrf, mtn,mtn+veh for lstm)")
-    j.add_argument("--seed", type=int, default=0, help="seed of draws, folds and fits")
-    j.add_argument("--cache-dir", default=None, help="cache of the parsed annotations")
     j.add_argument("--selection", choices=("mt", "balanced"), default="mt",
                    help="inner-validation score that selects the setting: mt (the paper's "
                         "eq. 9, default) or balanced (per-type mean accuracy, beyond the "
@@ -57,25 +46,8 @@ def register(subparsers) -> None:
     j.add_argument("--resume", action="store_true",
                    help="reuse the systems already run into OUT/systems/ with the same "
                         "sequences, protocol and version (a long run in pieces)")
-    j.set_defaults(func=with_executor(run_jaad))
+    j.set_defaults(func=ex.with_executor(run_jaad))
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
-
-
-def with_executor(run):
-    """``run(args)`` with ``args.executor`` made from --scheduler / --jobs (closed after)."""
-    def wrapped(args) -> int:
-        from ..evaluation.executors import make_executor
-
-        try:
-            args.executor = make_executor(args.scheduler, max(1, args.jobs))
-        except (ImportError, OSError, ValueError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
-        if args.scheduler:
-            print(f"fits on {args.executor.name} (dashboard: {args.executor.dashboard_link})")
-        with args.executor:
-            return run(args)
-    return wrapped
 
 
 def run_jaad(args) -> int:
@@ -83,19 +55,16 @@ def run_jaad(args) -> int:
 
     from ..jaad import protocol, runs
 
-    if args.jobs < 1:
-        print("error: --jobs must be at least 1", file=sys.stderr)
-        return 2
-    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    models = ex.comma_list(args.models)
     if not models:
         print("error: --models names no model family", file=sys.stderr)
         return 2
-    feature_sets = (None if args.systems is None else
-                    [s.strip() for s in args.systems.split(",") if s.strip()])
+    feature_sets = None if args.systems is None else ex.comma_list(args.systems)
     settings = runs.RunSettings(
         out=args.out or runs.default_out(args.quick), models=tuple(models),
         systems=protocol.systems_of(models, feature_sets), seed=args.seed, jobs=args.jobs,
-        selection=args.selection, resume=args.resume, command=_command())
+        selection=args.selection, resume=args.resume,
+        command=ex.command_line("pystanfldcrf reproduce jaad"))
     t0 = time.perf_counter()
     try:
         prep = protocol.prepare_sequences(args.data, args.sequences, args.quick, args.seed,
@@ -128,14 +97,6 @@ def run_jaad(args) -> int:
     if done is not None:
         print(f"report: {done.readme} ({done.wall_seconds / 60:.1f} min)")
     return 0
-
-
-def _command() -> str:
-    """The command line as the report quotes it."""
-    if "jaad" not in sys.argv:
-        return "pystanfldcrf reproduce jaad"
-    return "pystanfldcrf reproduce jaad " + " ".join(
-        shlex.quote(a) for a in sys.argv[sys.argv.index("jaad") + 1:])
 
 
 def _print_counts(prep) -> None:

@@ -13,17 +13,15 @@ import os
 import tempfile
 from pathlib import Path
 
-from pystanfldcrf.cli.fit import (
+from pystanfldcrf.cli._tables import (
     add_feature_options,
     add_model_options,
     add_table_options,
     columns_from_args,
-    features_for_model,
-    features_from_args,
-    load_model,
-    model_settings,
-    read_sequences,
+    model_sequences,
+    new_model,
     reports_errors,
+    training_sequences,
 )
 from pystanfldcrf.tables import TableError, check_output_path
 
@@ -78,32 +76,20 @@ def write_json(path: Path, doc: dict) -> None:
 
 @reports_errors
 def run(args: argparse.Namespace) -> int:
-    from pystanfldcrf import FLDCRF
-
     out = check_output_path(args.output, "-o/--output", table=False)
     if out.suffix.lower() != ".json":
         raise TableError(f"-o/--output {args.output!r}: the data file must end in .json "
                          "(CmdStan reads JSON data by suffix)")
     if args.model:
-        model, meta = load_model(args.model)
-        columns = columns_from_args(args, meta.get("columns"))
-        data = read_sequences(
-            args.table,
-            lambda df: features_for_model(df, args, columns, model, meta, args.table,
-                                          args.model),
-            columns, labels="required", events="ignore")
+        model, data = model_sequences(args, labels="required", events="ignore")
         unseen = sorted(set(data.classes().tolist()) - set(model.classes_.tolist()))
         if unseen:
-            raise TableError(f"{args.table}: {columns.describe('label')} has labels {unseen} "
+            raise TableError(f"{args.table}: {data.columns.describe('label')} has labels {unseen} "
                              f"that model {args.model!r} was not trained on (classes "
                              f"{model.classes_.tolist()})")
     else:
-        model = FLDCRF(**model_settings(args))
-        columns = columns_from_args(args)
-        data = read_sequences(args.table,
-                              lambda df: features_from_args(df, args, columns, args.table),
-                              columns, labels="required", events="ignore")
-        data.check_trainable()
+        model = new_model(args)
+        data = training_sequences(args, columns_from_args(args))
     doc = model.stan_data(data.X, data.y)
     write_json(out, doc)
     print(f"{args.table}: {doc['n_seq']} sequences, {doc['F']} frames, {doc['D']} features, "
