@@ -22,6 +22,7 @@ import hashlib
 import logging
 import os
 import tempfile
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -81,7 +82,7 @@ def our_features(ann: JAADAnnotations, samples: BenchmarkSamples, executor=None,
                  progress: Callable[[int], Any] | None = None
                  ) -> tuple[np.ndarray, list[str]]:
     """(N, 16, D) mtn+veh features of every sample and the column names (cached)."""
-    from ..evaluation.executors import InlineExecutor
+    from ..evaluation.executors import InlineExecutor, run_tasks
 
     cache = None
     if cache_dir is not None:
@@ -94,26 +95,20 @@ def our_features(ann: JAADAnnotations, samples: BenchmarkSamples, executor=None,
     egos = [[ego[v].get(int(f)) for f in fr] for v, fr in zip(samples.video, samples.frames,
                                                               strict=True)]
     sizes = [size[v] for v in samples.video]
-    ex = executor or InlineExecutor()
     n = len(samples)
     chunks = [(i, min(n, i + CHUNK)) for i in range(0, n, CHUNK)]
-    bar = progress(len(chunks)) if progress else None
-    pending, done = {}, {}
-    todo = list(chunks)
-    try:
-        while todo or pending:
-            while todo and len(pending) < ex.slots:
-                a, b = todo.pop(0)
-                pending[ex.submit(feature_chunk, samples.boxes[a:b], samples.frames[a:b],
-                                  egos[a:b], sizes[a:b])] = a
-            for fut in ex.wait_any(list(pending)):
-                done[pending.pop(fut)] = ex.result(fut)
-                if bar:
-                    bar.update(1)
-    finally:
-        ex.cancel(list(pending))
-        if bar:
-            bar.close()
+    done: dict = {}
+
+    def start(chunk):
+        a, b = chunk
+        return feature_chunk, (samples.boxes[a:b], samples.frames[a:b], egos[a:b],
+                               sizes[a:b]), a
+
+    def finish(a, result):
+        done[a] = result()
+
+    run_tasks(executor or InlineExecutor(), deque(chunks), start, finish,
+              progress(len(chunks)) if progress else None)
     if n == 0:
         return np.zeros((0, samples.boxes.shape[1], 0)), []
     x = np.concatenate([done[a][0] for a, _ in chunks])

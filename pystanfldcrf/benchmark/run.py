@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..evaluation.executors import FitExecutor, InlineExecutor
+from ..evaluation.executors import FitExecutor, InlineExecutor, run_tasks
 from ..jaad.loader import load_jaad
 from .inputs import INPUT_SETS, our_features, select_inputs
 from .metrics import benchmark_metrics, roc_auc
@@ -133,28 +134,22 @@ def _run_subset(data: SubsetData, systems, quick, seed, ex: FitExecutor, progres
         if family.name not in prepared:
             ex.prepare(getattr(family, "prepare", None))
             prepared.add(family.name)
-    bar = progress(len(tasks), f"fits {data.subset}") if progress else None
     results: dict = {}
-    pending: dict = {}
-    todo = list(tasks)
-    try:
-        while todo or pending:
-            while todo and len(pending) < ex.slots:
-                key, family, setting, args = todo.pop(0)
-                pending[ex.submit(_run_fit, family, setting, *args)] = (key, setting)
-            for fut in ex.wait_any(list(pending)):
-                key, setting = pending.pop(fut)
-                try:
-                    results[key] = (setting, ex.result(fut))
-                except Exception as exc:   # a failed setting is not selected
-                    logger.warning("fit %s %s failed: %s", key, setting, exc)
-                    results[key] = (setting, None)
-                if bar:
-                    bar.update(1)
-    finally:
-        ex.cancel(list(pending))
-        if bar:
-            bar.close()
+
+    def start(task):
+        key, family, setting, args = task
+        return _run_fit, (family, setting, *args), (key, setting)
+
+    def finish(tag, result):
+        key, setting = tag
+        try:
+            results[key] = (setting, result())
+        except Exception as exc:   # a failed setting is not selected
+            logger.warning("fit %s %s failed: %s", key, setting, exc)
+            results[key] = (setting, None)
+
+    run_tasks(ex, deque(tasks), start, finish,
+              progress(len(tasks), f"fits {data.subset}") if progress else None)
     out = {"counts": {s: data.samples[s].counts for s in SPLITS},
            "class_weights": {str(k): v for k, v in weights.items()},
            "systems": {}, "references": _references(tr, te)}

@@ -21,12 +21,15 @@ of one machine share the toolchain's build cache and its lock, so a program is c
 once per machine (once in all for a cache on a shared file system), never per fit.
 Workers that join later compile on their first fit, under the same lock.
 
-``make_executor(scheduler, jobs)`` picks one from the CLI's ``--scheduler`` / ``--jobs``.
+``make_executor(scheduler, jobs)`` picks one from the CLI's ``--scheduler`` / ``--jobs``;
+:func:`run_tasks` is the loop every sweep runs on an executor (keep its slots busy, hand
+back each result as it finishes, cancel what is left after an error).
 """
 
 from __future__ import annotations
 
 import logging
+from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
@@ -223,5 +226,32 @@ def make_executor(scheduler: str | None = None, jobs: int = 1) -> FitExecutor:
     return DaskFitExecutor(scheduler, n_workers=jobs)
 
 
+def run_tasks(executor: FitExecutor, queue: deque,
+              start: Callable[[Any], tuple[Callable[..., Any], tuple, Any]],
+              finish: Callable[[Any, Callable[[], Any]], None], bar: Any = None) -> None:
+    """Run every task of ``queue`` on ``executor``, ``executor.slots`` at a time.
+
+    ``start(item)`` gives ``(fn, args, tag)`` for an item taken from the left of the
+    queue; ``finish(tag, result)`` is called for each task as it finishes (in completion
+    order) with a function that returns its value or raises its exception, and may add
+    items to the queue (``appendleft`` to jump it). ``bar`` (a tqdm-like progress bar) is
+    advanced after each ``finish`` and closed at the end. When ``start`` or ``finish``
+    raises, the tasks still in flight are cancelled and the exception propagates."""
+    pending: dict = {}
+    try:
+        while queue or pending:
+            while queue and len(pending) < executor.slots:
+                fn, args, tag = start(queue.popleft())
+                pending[executor.submit(fn, *args)] = tag
+            for fut in executor.wait_any(list(pending)):
+                finish(pending.pop(fut), lambda f=fut: executor.result(f))
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        executor.cancel(list(pending))   # left over only when the sweep stopped on an error
+        if bar is not None:
+            bar.close()
+
+
 __all__ = ["DASK_HINT", "DaskFitExecutor", "FitExecutor", "InlineExecutor",
-           "ProcessPoolFitExecutor", "make_executor"]
+           "ProcessPoolFitExecutor", "make_executor", "run_tasks"]

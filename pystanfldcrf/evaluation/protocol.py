@@ -41,7 +41,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from .executors import FitExecutor, make_executor
+from .executors import FitExecutor, make_executor, run_tasks
 from .folds import OuterFold, nested_folds, stratified_group_kfold
 from .labels import SEQUENCE_TYPES
 from .metrics import (
@@ -254,22 +254,17 @@ def run_nested_cv(family: ModelFamily, data: CVData, *, n_outer: int = 5, n_inne
             except Exception as exc:
                 raise RuntimeError(f"refit of outer fold {key} ({family.name}) failed: {exc}"
                                    ) from exc
-        if bar:
-            bar.update(1)
+
+    def start(item):
+        tag, setting, tr, ev, fit_seed = item
+        return _run_fit, args_of(setting, tr, ev, fit_seed), tag
 
     own = executor is None
     executor = make_executor(None, jobs) if own else executor
-    pending: dict = {}
     try:
         executor.prepare(getattr(family, "prepare", None))
-        while todo or pending:
-            while todo and len(pending) < executor.slots:
-                tag, setting, tr, ev, fit_seed = todo.popleft()
-                pending[executor.submit(_run_fit, *args_of(setting, tr, ev, fit_seed))] = tag
-            for fut in executor.wait_any(list(pending)):
-                handle(pending.pop(fut), lambda f=fut: executor.result(f))
+        run_tasks(executor, todo, start, handle, bar)
     finally:
-        executor.cancel(list(pending))   # left over only when the sweep stopped on an error
         if own:
             executor.close()
         if bar:
