@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
-import tempfile
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
@@ -29,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic import atomic_open
 from ..jaad.loader import JAADAnnotations
 from .samples import BenchmarkSamples, benchmark_inputs
 
@@ -118,12 +118,8 @@ def our_features(ann: JAADAnnotations, samples: BenchmarkSamples, executor=None,
         raise ValueError(f"non-finite features in {len(bad)} samples, first "
                          f"{samples.video[bad[0]]}/{samples.track[bad[0]]}")
     if cache is not None:
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".npz.tmp")
-        os.close(fd)
-        with open(tmp, "wb") as fh:
+        with atomic_open(cache, "wb", make_parents=True) as fh:
             np.savez(fh, x=x, cols=np.asarray(cols))
-        os.replace(tmp, cache)
     return x, cols
 
 

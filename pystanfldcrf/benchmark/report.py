@@ -16,6 +16,7 @@ import os
 import sys
 from pathlib import Path
 
+from .. import atomic
 from ..evaluation.results import write_json_atomic
 from .samples import (
     MIN_TRACK_SIZE,
@@ -103,9 +104,7 @@ def write_report(out: str | os.PathLike, doc: dict, command: str, machine: str) 
                date_utc=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"))
     write_json_atomic(out / "results.json", doc)
     text = "\n".join(_markdown(doc)) + "\n"
-    tmp = out / ".README.md.tmp"
-    tmp.write_text(text)
-    os.replace(tmp, out / "README.md")
+    atomic.write_text(out / "README.md", text)
     return out / "README.md"
 
 
@@ -220,9 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.add:
         write_json_atomic(out / "results.json", doc)
     text = "\n".join(_markdown(doc)) + "\n"
-    tmp = out / ".README.md.tmp"
-    tmp.write_text(text)
-    os.replace(tmp, out / "README.md")
+    atomic.write_text(out / "README.md", text)
     print(out / "README.md")
     return 0
 

@@ -8,11 +8,8 @@ arguments.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import tempfile
-from pathlib import Path
 
+from pystanfldcrf import atomic
 from pystanfldcrf.cli._tables import (
     add_feature_options,
     add_model_options,
@@ -62,18 +59,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def write_json(path: Path, doc: dict) -> None:
-    """Write compact JSON atomically (temporary file + os.replace)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(doc, fh)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 @reports_errors
 def run(args: argparse.Namespace) -> int:
     out = check_output_path(args.output, "-o/--output", table=False)
@@ -91,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         model = new_model(args)
         data = training_sequences(args, columns_from_args(args))
     doc = model.stan_data(data.X, data.y)
-    write_json(out, doc)
+    atomic.write_json(out, doc)
     print(f"{args.table}: {doc['n_seq']} sequences, {doc['F']} frames, {doc['D']} features, "
           f"{doc['K']} labels; L={doc['L']}, N={doc['N']}")
     print(f"wrote {out}")

@@ -41,13 +41,14 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from ..atomic import atomic_open
 
 logger = logging.getLogger(__name__)
 
@@ -315,15 +316,8 @@ def write_cache(path: Path, ann: JAADAnnotations, fingerprint: str) -> None:
             arrays.update({f"{t}.{i}.{k}": v for k, v in arrs.items()})
         manifest["tables"][t] = {"columns": cols, "rows": len(table)}
     arrays["manifest"] = np.array(json.dumps(manifest))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".annotations-", suffix=".npz")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb", make_parents=True) as fh:
+        np.savez_compressed(fh, **arrays)
 
 
 def read_cache(path: Path, root: Path, fingerprint: str) -> JAADAnnotations:

@@ -6,15 +6,13 @@ All written atomically through :mod:`pystanfldcrf.evaluation.plots` (matplotlib,
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .. import atomic
 from ..evaluation import aligned_table
 from ..evaluation.plots import PRED_AHEAD_S, _save, plot_sequences, plt
-from ..evaluation.results import file_mode
 from ..simulate import CAMERA_NAMES, SimulationConfig, simulate_scene
 from .scenes import SceneRecord
 
@@ -191,21 +189,10 @@ def write_camera_views(path, records: list[SceneRecord], sim: SimulationConfig |
         panels.append(np.full((img.shape[0], 4, 3), 255, np.uint8))
     img = cv2.resize(np.hstack(panels[:-1]), None, fx=2, fy=2,
                      interpolation=cv2.INTER_NEAREST)
-    path = Path(path)
-    # hidden ``.NAME.*.tmp``: the name --resume recognises as left by a killed run
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        ok, encoded = cv2.imencode(".png", img)
-        if not ok:
-            raise OSError(f"could not encode {path}")
-        Path(tmp).write_bytes(encoded.tobytes())
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    ok, encoded = cv2.imencode(".png", img)
+    if not ok:
+        raise OSError(f"could not encode {path}")
+    return atomic.write_bytes(path, encoded.tobytes())
 
 
 __all__ = ["plot_camera_plan", "plot_crossing_overall", "plot_lead_times",

@@ -17,13 +17,12 @@ import functools
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_open
 from ..evaluation import FitResult
-from ..evaluation.results import file_mode
 
 
 @functools.lru_cache(maxsize=1)
@@ -101,15 +100,8 @@ def _save(path: Path, r: FitResult) -> None:
             "infer_seconds_per_frame": float(r.infer_seconds_per_frame),
             "classes": [int(c) for c in r.classes], "info": r.info}
     arrays["meta"] = np.frombuffer(json.dumps(meta, default=str).encode(), dtype=np.uint8)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_open(path, "wb") as fh:
+        np.savez(fh, **arrays)
 
 
 def _load(path: Path) -> FitResult:

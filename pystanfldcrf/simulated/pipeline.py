@@ -10,7 +10,6 @@ from __future__ import annotations
 import logging
 import os
 import platform
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict
@@ -19,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from .. import atomic
 from ..evaluation import write_results
-from ..evaluation.results import file_mode
 from ..simulate import SimulationConfig
 from . import figures
 from .analysis import analyse
@@ -135,22 +134,8 @@ def write_report(out: Path, cfg: ExperimentConfig, sim: SimulationConfig,
     payload = {"protocol": protocol, "counts": counts, "systems": systems,
                "analysis": analysis, "sequence_figures": fig_names}
     write_results(out / "results.json", dict(protocol, analysis=analysis), counts, systems)
-    write_text_atomic(out / "README.md", report_markdown(payload))
+    atomic.write_text(out / "README.md", report_markdown(payload))
     return payload
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 __all__ = ["run_experiment", "write_report"]
