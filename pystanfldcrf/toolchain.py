@@ -20,8 +20,13 @@ given. stanc then runs with ``--allow-undefined`` and the header is included ahe
 the model's C++ (``-include``), as CmdStan's USER_HEADER does; with a real CmdStan it
 goes to cmdstanpy's ``user_header``. The header is hashed with the program's includes.
 
+The wheel toolchain compiles for the CPU it runs on (``-march=native``) unless
+``PYSTANFLDCRF_PORTABLE=1`` (:func:`arch_flags`), for executables shipped to machines of
+other CPU types.
+
 Builds are cached under :func:`cache_dir` by a hash of the Stan source, its included
-files, the toolchain version and the compiler flags. Each build happens in a temporary
+files, the toolchain version, the compiler flags and, for -march=native builds, the host
+CPU's identity (:func:`cpu_identity`). Each build happens in a temporary
 folder that is renamed into place, under a file lock, so that several processes
 compiling the same program at once build it once and all succeed.
 """
@@ -30,12 +35,14 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import importlib.metadata
 import importlib.resources
 import importlib.util
 import logging
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -53,13 +60,16 @@ __all__ = [
     "BuildResult",
     "StanCompileError",
     "ToolchainInfo",
+    "arch_flags",
     "build",
     "build_cmdstan",
     "build_frontend",
     "cache_dir",
     "compile",
+    "cpu_identity",
     "find_program",
     "info",
+    "portable",
     "stan_dir",
     "user_header_of",
 ]
@@ -75,6 +85,9 @@ CXXFLAGS = (
     "-Wno-deprecated-declarations",
     "-Wno-ignored-attributes",
 )
+# Added to CXXFLAGS unless PYSTANFLDCRF_PORTABLE=1: code for the CPU that compiles (the
+# likelihood's Eigen loops run 2-3x faster with AVX2/AVX-512 and FMA than with SSE2).
+NATIVE_FLAGS = ("-march=native",)
 LIBS = ("-ltbb", "-lsundials_cvodes", "-lsundials_idas", "-lsundials_kinsol",
         "-lsundials_nvecserial")
 _INCLUDE_RE = re.compile(r'^\s*#include\s+[<"]?([^>"\s]+)[>"]?', re.MULTILINE)
@@ -105,6 +118,7 @@ class ToolchainInfo:
     cmdstan_version: str | None = None
     httpstan_dir: Path | None = None
     frontend_built: bool = False
+    code_generation: str = ""   # the wheel toolchain's -march flags (or "portable")
 
     def __str__(self) -> str:
         rows = [("toolchain", self.toolchain), ("stan version", self.stan_version)]
@@ -113,7 +127,8 @@ class ToolchainInfo:
                      ("cmdstan version", str(self.cmdstan_version))]
         if self.httpstan_dir is not None:
             rows += [("httpstan", str(self.httpstan_dir)),
-                     ("front end built", "yes" if self.frontend_built else "no")]
+                     ("front end built", "yes" if self.frontend_built else "no"),
+                     ("code generation", self.code_generation)]
         rows.append(("cache", str(self.cache_dir)))
         return "\n".join(f"{k:16s} {v}" for k, v in rows)
 
@@ -196,14 +211,70 @@ def _frontend_source() -> Path:
     return stan_dir() / "frontend" / "cmdstan_frontend.cpp"
 
 
+def portable() -> bool:
+    """True when $PYSTANFLDCRF_PORTABLE asks for binaries that run on any x86-64 CPU
+    (no -march=native): for executables copied to workers of other CPU types."""
+    value = os.environ.get("PYSTANFLDCRF_PORTABLE", "").strip().lower()
+    if value in ("", "0", "false", "no", "off"):
+        return False
+    if value in ("1", "true", "yes", "on"):
+        return True
+    raise ValueError(f"PYSTANFLDCRF_PORTABLE must be 1/0 (true/false, yes/no, on/off), "
+                     f"got {value!r}")
+
+
+def arch_flags() -> tuple[str, ...]:
+    """Code-generation flags for this CPU: ``-march=native`` (AVX2/AVX-512 and FMA where
+    the CPU has them), or none with PYSTANFLDCRF_PORTABLE=1."""
+    return () if portable() else NATIVE_FLAGS
+
+
+@functools.cache
+def _cpu_identity_for(flags: tuple[str, ...]) -> str:
+    fields = [platform.machine()]
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        text = ""
+    for name in ("vendor_id", "cpu family", "model", "model name", "flags", "Features",
+                 "CPU implementer", "CPU part"):
+        match = re.search(rf"^{name}\s*:\s*(.*)$", text, re.MULTILINE)
+        if match:
+            fields.append(f"{name}={match.group(1).strip()}")
+    if flags:   # what the compiler makes of -march=native here (the ISA it targets)
+        try:
+            proc = subprocess.run(["g++", *flags, "-Q", "--help=target"], capture_output=True,
+                                  text=True, timeout=60)
+            fields.append(proc.stdout)
+        except (OSError, subprocess.SubprocessError):
+            fields.append("g++ --help=target failed")
+    return hashlib.sha256("\n".join(fields).encode()).hexdigest()[:16]
+
+
+def cpu_identity() -> str:
+    """A hash of this host's CPU type (architecture, vendor, family, model, feature flags
+    and the ISA g++ targets with the code-generation flags in use). Builds made with
+    -march=native carry it in their cache key, so a binary is never reused on another
+    CPU type (a cache on a shared file system holds one build per CPU type)."""
+    return _cpu_identity_for(arch_flags())
+
+
 def _cxxflags(threads: bool) -> tuple[str, ...]:
-    return (*CXXFLAGS, "-DSTAN_THREADS") if threads else CXXFLAGS
+    flags = (*CXXFLAGS, *arch_flags())
+    return (*flags, "-DSTAN_THREADS") if threads else flags
+
+
+def _flags_key(threads: bool) -> str:
+    """The compiler flags as they enter a cache key: the flags themselves and, when they
+    target this CPU (-march=native), its identity."""
+    flags = " ".join(_cxxflags(threads))
+    return f"{flags}|cpu={cpu_identity()}" if arch_flags() else flags
 
 
 def _frontend_key(threads: bool = False) -> str:
     h = hashlib.sha256()
     h.update(_frontend_source().read_bytes())
-    h.update(" ".join(_cxxflags(threads)).encode())
+    h.update(_flags_key(threads).encode())
     h.update(_httpstan_version().encode())
     h.update(_BUILD_LAYOUT.encode())
     return h.hexdigest()[:16]
@@ -222,8 +293,12 @@ def info() -> ToolchainInfo:
         return ToolchainInfo("cmdstan", version or "unknown", cache_dir(), cmdstan_path=real,
                              cmdstan_version=version)
     hdir = _httpstan_dir()
+    flags = arch_flags()
+    code = (f"{' '.join(flags)} (CPU {cpu_identity()})" if flags
+            else "portable (PYSTANFLDCRF_PORTABLE=1)")
     return ToolchainInfo("httpstan-wheel", _wheel_stan_version(hdir), cache_dir(),
-                         httpstan_dir=hdir, frontend_built=_frontend_object().exists())
+                         httpstan_dir=hdir, frontend_built=_frontend_object().exists(),
+                         code_generation=code)
 
 
 # ----------------------------------------------------------------------------- building
@@ -347,7 +422,7 @@ def _model_key(stan_file: Path, includes: list[Path], threads: bool = False) -> 
         h.update(path.name.encode())
         h.update(path.read_bytes())
     h.update(_httpstan_version().encode())
-    h.update(" ".join(_cxxflags(threads)).encode())
+    h.update(_flags_key(threads).encode())
     h.update(_BUILD_LAYOUT.encode())
     return h.hexdigest()[:16]
 
@@ -493,6 +568,8 @@ def _cmdstan_key(stan_file: Path, includes: list[Path], home: Path, threads: boo
         h.update(path.name.encode())
         h.update(path.read_bytes())
     h.update(f"{home.resolve()}|{_cmdstan_version(home)}|threads={threads}".encode())
+    # CmdStan's own flags (its make/local) may target the CPU: never reuse across CPU types
+    h.update(_cpu_identity_for(()).encode())
     h.update(_BUILD_LAYOUT.encode())
     return h.hexdigest()[:16]
 
