@@ -667,7 +667,7 @@ CASES: list[Case] = [
 @pytest.fixture(scope="module")
 def fitted_model(tmp_path_factory) -> tuple[FLDCRF, Path]:
     """A small FLDCRF (trained with one length-1 sequence) and its CLI-style model file."""
-    from pystanfldcrf.cli.fit import save_model
+    from pystanfldcrf.cli._tables import save_model
     from pystanfldcrf.tables import Columns
 
     df = table()

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from test_jaad_loader import write_jaad
 
-from pystanfldcrf.evaluation import records as jaad_runs
+from pystanfldcrf.evaluation import records
 from pystanfldcrf.evaluation.metrics import ScoredSequences
 
 #: results.json keys that differ between two uninterrupted runs (times, dates, the command
@@ -42,7 +42,7 @@ def _key(**changes):
                  protocol={"n_outer": 3, "n_inner": 2, "seed": 0, "quick": True},
                  model="fldcrf", feature_set="mtn", feature_columns=["x", "y"])
     parts.update(changes)
-    return jaad_runs.fingerprint(**parts)
+    return records.fingerprint(**parts)
 
 
 def _scored():
@@ -67,12 +67,12 @@ MISMATCHES = {
 @pytest.mark.parametrize("what", list(MISMATCHES))
 def test_a_record_with_another_fingerprint_is_refused_naming_the_part(tmp_path, what,
                                                                        record_property):
-    record_property("target", "jaad_runs.load_record")
-    jaad_runs.save_record(tmp_path, "FLDCRF-mtn", _key(), {"windows": {}}, _scored(), {})
-    assert jaad_runs.load_record(tmp_path, "FLDCRF-mtn", _key()) is not None   # same: reused
+    record_property("target", "records.load_record")
+    records.save_record(tmp_path, "FLDCRF-mtn", _key(), {"windows": {}}, _scored(), {})
+    assert records.load_record(tmp_path, "FLDCRF-mtn", _key()) is not None   # same: reused
     changes, pattern = MISMATCHES[what]
-    with pytest.raises(jaad_runs.RecordMismatch) as err:
-        jaad_runs.load_record(tmp_path, "FLDCRF-mtn", _key(**changes))
+    with pytest.raises(records.RecordMismatch) as err:
+        records.load_record(tmp_path, "FLDCRF-mtn", _key(**changes))
     msg = str(err.value)
     record_property("got", f"RecordMismatch: {msg}")
     assert "FLDCRF-mtn.json" in msg and re.search(pattern, msg), msg
@@ -85,10 +85,10 @@ def test_a_record_with_another_fingerprint_is_refused_naming_the_part(tmp_path, 
 
 
 def test_a_record_without_parts_is_refused_with_both_hashes(tmp_path):
-    path = jaad_runs.save_record(tmp_path, "FLDCRF-mtn", str(_key()), {}, _scored(), {})
+    path = records.save_record(tmp_path, "FLDCRF-mtn", str(_key()), {}, _scored(), {})
     assert json.loads(path.read_text())["fingerprint_parts"] is None
-    with pytest.raises(jaad_runs.RecordMismatch, match=r"does not list its parts"):
-        jaad_runs.load_record(tmp_path, "FLDCRF-mtn", _key(version="2"))
+    with pytest.raises(records.RecordMismatch, match=r"does not list its parts"):
+        records.load_record(tmp_path, "FLDCRF-mtn", _key(version="2"))
 
 
 def test_fault_points_kill_on_the_chosen_pass(tmp_path):
@@ -199,8 +199,8 @@ def test_killed_run_resumes_to_the_uninterrupted_results(reference, kill, record
     record_property("resumed_identical", int(identical))
     assert identical, "the resumed results differ from the uninterrupted run"
     for name in SYSTEMS:   # and so do the per-system records (outer-test predictions)
-        a = json.loads(jaad_runs.record_path(out, name).read_text())["scored"]
-        b = json.loads(jaad_runs.record_path(base / "reference", name).read_text())["scored"]
+        a = json.loads(records.record_path(out, name).read_text())["scored"]
+        b = json.loads(records.record_path(base / "reference", name).read_text())["scored"]
         assert a == b
     left = _temporaries(out)
     record_property("left_behind", len(left))
