@@ -196,20 +196,9 @@ class FLDCRFEstimator:
                  init_scale: float = 0.1, max_iter: int = 2000,
                  tol_rel_grad: float | None = None, tol_rel_obj: float | None = None,
                  grainsize: int | None = None) -> None:
-        self.n_layers = n_layers
-        self.n_states = n_states
-        self.partition = partition
-        self.sigma2 = sigma2
-        self.standardize = standardize
-        self.algorithm = algorithm
-        self.n_restarts = n_restarts
-        self.random_state = random_state
-        self.layer_inputs = layer_inputs
-        self.init_scale = init_scale
-        self.max_iter = max_iter
-        self.tol_rel_grad = tol_rel_grad
-        self.tol_rel_obj = tol_rel_obj
-        self.grainsize = grainsize
+        given = locals()        # every argument is stored as given (scikit-learn convention)
+        for name in SETTINGS:
+            setattr(self, name, given[name])
 
     # ================================================================ settings
     def check_settings(self) -> None:

@@ -3,6 +3,8 @@ names the setting, the same settings on both, no data or compiler needed."""
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 
@@ -53,6 +55,9 @@ def test_good_settings_pass_and_both_models_share_them():
            sigma2={"transition": 0.01}, max_iter=10.0).check_settings()
     MultiLabelFLDCRF(n_layers=3, n_states=1).check_settings()
     assert tuple(FLDCRF().get_params()) == SETTINGS
+    assert tuple(inspect.signature(FLDCRFEstimator).parameters) == SETTINGS
+    custom = dict(zip(SETTINGS, range(len(SETTINGS)), strict=True))
+    assert FLDCRF(**custom).get_params() == custom           # each stored under its name
     assert tuple(MultiLabelFLDCRF().get_params()) == SETTINGS
     assert MultiLabelFLDCRF(max_iter=7, random_state=3).get_params()["max_iter"] == 7
     m = MultiLabelFLDCRF().set_params(n_restarts=4)
