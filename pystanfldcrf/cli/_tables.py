@@ -32,6 +32,16 @@ log = logging.getLogger(__name__)
 
 
 # ------------------------------------------------------------------ options
+def add_file_arguments(p: argparse.ArgumentParser, *, output: tuple[str, str],
+                       table: str = "per-frame table", model: bool = False) -> None:
+    """The positional files of a table command ([MODEL] TABLE) and -o/--output
+    (``output``: metavar and help)."""
+    if model:
+        p.add_argument("model", metavar="MODEL", help="model file from `pystanfldcrf fit`")
+    p.add_argument("table", metavar="TABLE", help=f"{table} (.csv, .parquet)")
+    p.add_argument("-o", "--output", required=True, metavar=output[0], help=output[1])
+
+
 def add_table_options(p: argparse.ArgumentParser, *, events: bool = False,
                       defaults_from_model: bool = False) -> None:
     """Column name options (and, with ``events``, the type / event columns)."""

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 from pathlib import Path
 
 from . import _experiments as ex
+from ._parsers import add_command
 
 EPILOG = """examples:
   pystanfldcrf benchmark jaad-crossing --jobs 2                  # -> reports/benchmark/
@@ -19,15 +19,15 @@ EPILOG = """examples:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "benchmark", help="the JAAD crossing benchmark of Kotseruba et al. (WACV 2021)",
+    p = add_command(
+        subparsers, "benchmark", help="the JAAD crossing benchmark of Kotseruba et al. (WACV 2021)",
         description="Crossing prediction 1-2 s ahead on JAAD_beh / JAAD_all with the "
                     "samples, class weights and metrics of the PedestrianActionBenchmark; "
                     "FLDCRF and reference rows beside the published ones.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        epilog=EPILOG)
     sub = p.add_subparsers(dest="task", metavar="TASK")
-    j = sub.add_parser("jaad-crossing", help="JAAD crossing prediction (beh and all)",
-                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    j = add_command(sub, "jaad-crossing", help="JAAD crossing prediction (beh and all)",
+                       epilog=EPILOG)
     j.add_argument("--subset", choices=("beh", "all", "both"), default="both",
                    help="JAAD_beh, JAAD_all or both (default)")
     ex.add_experiment_options(

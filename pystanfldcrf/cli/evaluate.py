@@ -18,8 +18,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from pystanfldcrf.cli._parsers import add_command
 from pystanfldcrf.cli._tables import (
     add_feature_options,
+    add_file_arguments,
     add_table_options,
     model_sequences,
     reports_errors,
@@ -44,13 +46,12 @@ OUTPUTS = ("results.json", "windows.csv", "frames.csv", "sequences.csv", "accura
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "evaluate", help="accuracy (vs time around events) of a fitted model on a table",
+    p = add_command(
+        subparsers, "evaluate",
+        help="accuracy (vs time around events) of a fitted model on a table",
         description="Evaluate a model written by `pystanfldcrf fit` on a per-frame table.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("model", metavar="MODEL", help="model file from `pystanfldcrf fit`")
-    p.add_argument("table", metavar="TABLE", help="per-frame table (.csv, .parquet)")
-    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+        epilog=EPILOG)
+    add_file_arguments(p, model=True, output=("DIR", "output folder"))
     p.add_argument("--mode", choices=("filter", "smooth"), default="filter",
                    help="filter (online, the paper's; default) or smooth probabilities")
     p.add_argument("--fps", type=float, default=15.0,

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ._parsers import add_command
+
 EPILOG = """example:
   pystanfldcrf features clip.mp4 --detections clip_det.txt --calibration calib.json \\
       -o clip_features.csv
@@ -24,11 +26,11 @@ def _classes(text: str) -> tuple[int, ...]:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "features", help="extract per-frame features of pedestrian tracks from a video",
+    p = add_command(
+        subparsers, "features", help="extract per-frame features of pedestrian tracks from a video",
         description="Reads the video with OpenCV and writes the motion, location and "
                     "vehicle-context features of every pedestrian track as CSV.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        epilog=EPILOG)
     p.add_argument("video", help="video file readable by OpenCV")
     p.add_argument("--detections", required=True, help="MOT-challenge detection CSV")
     p.add_argument("--calibration", help="calibration JSON (camera, depth lines, road mask)")

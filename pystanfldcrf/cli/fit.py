@@ -7,8 +7,10 @@ import sys
 import time
 import warnings
 
+from pystanfldcrf.cli._parsers import add_command
 from pystanfldcrf.cli._tables import (
     add_feature_options,
+    add_file_arguments,
     add_model_options,
     add_table_options,
     add_training_options,
@@ -32,14 +34,12 @@ crossing, 1 = crossing) and feature columns (default: every other column).
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "fit", help="train an FLDCRF on a per-frame table (CSV or Parquet)",
+    p = add_command(
+        subparsers, "fit", help="train an FLDCRF on a per-frame table (CSV or Parquet)",
         description="Train an FLDCRF with Stan's optimizer on a per-frame table and save "
                     "it (a versioned JSON file that also records the table's column names).",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("table", metavar="TABLE", help="training table (.csv, .parquet)")
-    p.add_argument("-o", "--output", required=True, metavar="MODEL",
-                   help="model file to write (JSON)")
+        epilog=EPILOG)
+    add_file_arguments(p, table="training table", output=("MODEL", "model file to write (JSON)"))
     add_feature_options(p)
     add_table_options(p)
     add_model_options(p)

@@ -6,8 +6,10 @@ import argparse
 
 import numpy as np
 
+from pystanfldcrf.cli._parsers import add_command
 from pystanfldcrf.cli._tables import (
     add_feature_options,
+    add_file_arguments,
     add_table_options,
     model_sequences,
     reports_errors,
@@ -28,15 +30,13 @@ hidden path, written with the smoothed probabilities.
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "predict", help="per-frame probabilities of a fitted model on a table",
+    p = add_command(
+        subparsers, "predict", help="per-frame probabilities of a fitted model on a table",
         description="Apply a model written by `pystanfldcrf fit` to a per-frame table and "
                     "write per-frame class probabilities and predicted labels.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("model", metavar="MODEL", help="model file from `pystanfldcrf fit`")
-    p.add_argument("table", metavar="TABLE", help="per-frame table (.csv, .parquet)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT",
-                   help="predictions table to write (.csv, .parquet)")
+        epilog=EPILOG)
+    add_file_arguments(p, model=True,
+                       output=("OUT", "predictions table to write (.csv, .parquet)"))
     p.add_argument("--mode", choices=MODES, default="filter",
                    help="filter (default), smooth or viterbi")
     add_feature_options(p, from_model=True)

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
 from ..evaluation import records
 from . import _experiments as ex
+from ._parsers import add_command
 
 EPILOG = """examples:
   pystanfldcrf reproduce jaad --jobs 2                 # full protocol -> reports/jaad/
@@ -20,14 +20,13 @@ EPILOG = """examples:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "reproduce", help="reproduce the paper's experiments (JAAD)",
+    p = add_command(
+        subparsers, "reproduce", help="reproduce the paper's experiments (JAAD)",
         description="Reproduce the paper's JAAD experiment: sequence selection, nested "
                     "cross-validation of FLDCRF (and other model families), report.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        epilog=EPILOG)
     sub = p.add_subparsers(dest="dataset", metavar="DATASET")
-    j = sub.add_parser("jaad", help="the JAAD benchmark", epilog=EPILOG,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    j = add_command(sub, "jaad", help="the JAAD benchmark", epilog=EPILOG)
     ex.add_experiment_options(
         j, out="reports/jaad", models="fldcrf",
         quick="reduced grid, folds and sequences (CI); every stage still runs",

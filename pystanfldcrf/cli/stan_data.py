@@ -10,8 +10,10 @@ from __future__ import annotations
 import argparse
 
 from pystanfldcrf import atomic
+from pystanfldcrf.cli._parsers import add_command
 from pystanfldcrf.cli._tables import (
     add_feature_options,
+    add_file_arguments,
     add_model_options,
     add_table_options,
     columns_from_args,
@@ -41,15 +43,14 @@ classes and settings are used.
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "stan-data", help="write the Stan data file (JSON) for a per-frame table",
+    p = add_command(
+        subparsers, "stan-data", help="write the Stan data file (JSON) for a per-frame table",
         description="Write the data file the FLDCRF Stan program gets for a table, to run "
                     "the compiled program by hand (see `pystanfldcrf toolchain --path "
                     "fldcrf`).",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("table", metavar="TABLE", help="labelled per-frame table (.csv, .parquet)")
-    p.add_argument("-o", "--output", required=True, metavar="DATA.json",
-                   help="data file to write (JSON)")
+        epilog=EPILOG)
+    add_file_arguments(p, table="labelled per-frame table",
+                       output=("DATA.json", "data file to write (JSON)"))
     p.add_argument("--model", default=None, metavar="MODEL",
                    help="a model from `pystanfldcrf fit`: use its settings, feature columns, "
                         "classes and standardisation (the model options are then ignored)")

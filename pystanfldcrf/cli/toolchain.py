@@ -7,6 +7,8 @@ import sys
 
 from pystanfldcrf import toolchain
 
+from ._parsers import add_command
+
 EXAMPLES = """examples:
   pystanfldcrf toolchain                 # which toolchain, Stan version, cache folder
   pystanfldcrf toolchain --build         # compile the C++ front end ahead of time
@@ -15,12 +17,12 @@ EXAMPLES = """examples:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "toolchain", help="show or build the Stan toolchain",
+    p = add_command(
+        subparsers, "toolchain", help="show or build the Stan toolchain",
         description="Show which Stan toolchain compiles programs here (a real CmdStan, or "
                     "the offline build from the httpstan wheel), build its front end, or "
                     "print the executable of a Stan program.",
-        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+        epilog=EXAMPLES)
     p.add_argument("--build", action="store_true",
                    help="compile the CmdStan-compatible front end now (wheel toolchain)")
     p.add_argument("--path", metavar="PROGRAM",
