@@ -442,8 +442,9 @@ def main(argv: list[str] | None = None) -> int:
         f"optimize call: start-up, reading the data, {lc_row['iter']} iterations, writing "
         f"the CSV) {lc_row['optimizer']:.2f} s and {lc_row['cpu']:.2f} s CPU; the data dict "
         f"{overhead['prep']:.2f} s; the data file {overhead['json']:.2f} s with the "
-        f"standard library's C JSON encoder (`stan_io.write_stan_data`, written once per fit "
-        f"for all restarts) where cmdstanpy's own writer (stanio) takes "
+        f"project's writer (`stan_io.write_stan_data`: orjson when installed, exact "
+        f"shortest round-trip floats; written once per fit for all restarts; the front end "
+        f"reads it from memory) where cmdstanpy's own writer (stanio) takes "
         f"{overhead['stanio_json']:.2f} s for the same dict.",
         "",
         "## Cost of one objective evaluation",

@@ -3,7 +3,6 @@ message of CmdStan's console output and the optimum's parameter vectors."""
 
 from __future__ import annotations
 
-import json
 import os
 import re
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from pystanfldcrf.stan_json import dumps_stan_data
 from pystanfldcrf.structure import PARAM_GROUPS
 
 __all__ = ["optimum", "termination", "write_stan_data"]
@@ -20,14 +20,13 @@ def write_stan_data(data: dict[str, Any], folder: str | os.PathLike[str]) -> str
     """Write a Stan data dict as JSON into ``folder``; returns the file's path.
 
     cmdstanpy accepts a data file in place of a dict; its own writer (stanio) encodes
-    nested lists number by number in Python, which took most of a small fit's wall time
-    (about 2 s for 15,000 x 29 frames), while the standard library's C encoder takes a
-    fraction of that. Floats are written with repr, so values round-trip exactly.
+    nested lists number by number in Python (about 2 s for 15,000 x 29 frames). The text
+    comes from :func:`pystanfldcrf.stan_json.dumps_stan_data` (orjson, else the standard
+    library): shortest round-trip floats, so Stan reads exactly the values given.
     """
-    doc = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in data.items()}
     path = os.path.join(os.fspath(folder), "data.json")
-    with open(path, "w") as fh:
-        fh.write(json.dumps(doc))
+    with open(path, "wb") as fh:
+        fh.write(dumps_stan_data(data))
     return path
 
 

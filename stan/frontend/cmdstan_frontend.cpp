@@ -15,6 +15,49 @@
 #include <stan/callbacks/stream_writer.hpp>
 #include <stan/callbacks/writer.hpp>
 #include <stan/io/empty_var_context.hpp>
+#include <stan/io/json/json_data_handler.hpp>
+#include <stan/io/json/rapidjson_parser.hpp>
+
+#include <rapidjson/memorystream.h>
+
+#include <iterator>
+
+// BEGIN json_from_memory
+// Stan's JSON reader (stan/io/json/rapidjson_parser.hpp) hands rapidjson an
+// IStreamWrapper, which reads the data file one std::istream::peek/get at a time: about
+// 0.25 s of CPU for a 9 MB file of 435,000 numbers, a third of a small fit's Stan
+// process. This specialisation for json_data (the one handler this front end parses
+// with; declared before json_data.hpp, which instantiates it) reads the file into memory
+// first and runs the same rapidjson reader, with the same flags, handler and error
+// messages, over a MemoryStream. Same parse, same doubles; only the stream is faster.
+namespace stan {
+namespace json {
+template <>
+inline void rapidjson_parse<json_data_handler>(std::istream &in, json_data_handler &handler) {
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  rapidjson::Reader reader;
+  RapidJSONHandler<json_data_handler> filter(handler);
+  rapidjson::MemoryStream stream(text.data(), text.size());
+  handler.start_text();
+  if (!reader.Parse<rapidjson::kParseNanAndInfFlag | rapidjson::kParseValidateEncodingFlag
+                    | rapidjson::kParseFullPrecisionFlag>(stream, filter)) {
+    rapidjson::ParseErrorCode err = reader.GetParseErrorCode();
+    std::stringstream ss;
+    ss << "Error in JSON parsing " << std::endl
+       << "at offset " << reader.GetErrorOffset() << ": " << std::endl;
+    if (filter.error_message_.size() > 0) {
+      ss << filter.error_message_ << std::endl;
+    } else {
+      ss << rapidjson::GetParseError_En(err) << std::endl;
+    }
+    throw json_error(ss.str());
+  }
+  handler.end_text();
+}
+}  // namespace json
+}  // namespace stan
+// END json_from_memory
+
 #include <stan/io/json/json_data.hpp>
 #include <stan/model/log_prob_grad.hpp>
 #include <stan/model/model_base.hpp>
