@@ -64,7 +64,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pystanfldcrf import FLDCRF
+from pystanfldcrf import FLDCRF, atomic
 from pystanfldcrf.evaluation import (
     CROSSING,
     NOT_CROSSING,
@@ -179,6 +179,12 @@ def inner_summary(seqs, plan, preds, starts) -> dict:
                      for b in ja.AGE_BINS
                      if any(b in s["ages"].get(t, {}) for s in per_outer)}
                  for t in SEQUENCE_TYPES}}
+
+
+def write_report(out: Path, lines: list[str]) -> None:
+    """Write a report's lines to ``out`` atomically (its folder made if needed)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(out, "\n".join(lines))
 
 
 def drift_stats(seqs, tables: dict) -> dict:
@@ -335,10 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t_start
     lines = report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs,
                    shared)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(lines))
-    tmp.replace(args.out)
+    write_report(args.out, lines)
     print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
     return 0
 
@@ -423,10 +426,7 @@ def training_design(args, seqs, plan, layers, states, starts, t_start) -> int:
               f"**sequence weights {chosen[0]}, transition prior {chosen[1]:g}**. The constant-"
               f"input curve is one fit on the first outer training part ({len(tr0)} sequences; "
               f"crossing: {first:.0f} % of first frames, {share:.0f} % of all frames).", ""]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(lines))
-    tmp.replace(args.out)
+    write_report(args.out, lines)
     print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
     return 0
 
@@ -477,10 +477,7 @@ def dynamics(args, seqs, plan, layers, states) -> int:
               f"P(crossing) changes by {p[90, crossing] - p[0, crossing]:+.2f} over the "
               "first 90 frames (with the paper's frame weights and prior 0.1: 0.34 -> 0.79, "
               "reports/jaad/training_design.md).", ""]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(lines))
-    tmp.replace(args.out)
+    write_report(args.out, lines)
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
@@ -506,10 +503,7 @@ def drift_only(args, seqs, t_start) -> int:
                 lines.append(f"| {name} | {typ} | " + " | ".join(
                     f"{bins[b]:.2f}" if b in bins else "-" for b in ja.AGE_BINS) + " |")
     lines += ["", f"({(time.perf_counter() - t_start) / 60:.1f} min)", ""]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(lines))
-    tmp.replace(args.out)
+    write_report(args.out, lines)
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
