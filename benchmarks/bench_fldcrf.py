@@ -242,6 +242,27 @@ def verdict(ok: bool) -> str:
     return "met" if ok else "**not met**"
 
 
+JAAD_RESULTS = Path(__file__).resolve().parents[1] / "reports" / "jaad" / "results.json"
+JAAD_FLDCRF = ("FLDCRF-mtn", "FLDCRF-mtn+veh", "FLDCRF-mtn+veh+sta")
+
+
+def jaad_protocol_row() -> str:
+    """The JAAD protocol goal, read from the committed run records (this script does not
+    run the protocol): the three FLDCRF systems' own run times, summed."""
+    head = "| full JAAD protocol, 3 FLDCRF systems, --jobs 2 | 58.5 min (issue 15) | "
+    try:
+        systems = json.loads(JAAD_RESULTS.read_text())["systems"]
+        runs = [systems[name] for name in JAAD_FLDCRF]
+    except (OSError, KeyError, ValueError):
+        return head + "no record in reports/jaad/results.json | <= 20 min | not measured |"
+    minutes = sum(r["wall_seconds"] for r in runs) / 60
+    dates = sorted(r["run"]["date_utc"] for r in runs)
+    return (head + f"{minutes:.1f} min: sum of the systems' run times in reports/jaad "
+            f"(runs {dates[0]} .. {dates[-1]} UTC, not this run; their load: "
+            "reports/jaad/NOTES.md) | "
+            f"<= 20 min | {verdict(minutes <= 20)} |")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="small problem (smoke test)")
@@ -386,9 +407,7 @@ def main(argv: list[str] | None = None) -> int:
     grad_part = fast23["evals"] / max(1, fast23["iter"]) * e23["fast_cpu"]
     update_part = max(0.0, per_iter - grad_part)
     lines += [
-        "| full JAAD protocol, 3 FLDCRF systems, --jobs 2 | 58.5 min (reports/jaad) | "
-        "not measured by this script: `pystanfldcrf reproduce jaad`, timing table in "
-        "reports/jaad/ | <= 20 min | see reports/jaad |",
+        jaad_protocol_row(),
         "",
         "Where the time of the two training goals goes (from the figures below):",
         "",
