@@ -27,7 +27,8 @@ def register(subparsers) -> None:
                     "(5-fold CV), print the accuracy per prediction window and write "
                     "results.json, plots and a README.md report. --full runs the paper's NTU "
                     "protocol instead (nested 5x4 CV over the paper's grid, selection by mt, "
-                    "plus LSTM-(mtn+spa+veh)).",
+                    "plus LSTM-(mtn+spa+veh) and, beyond the paper, FLDCRF-(mtn+spa+vta): "
+                    "approaching vehicles and their times to arrival).",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seed", type=int, default=0, help="seed of scenes, folds and fits")
     p.add_argument("--out", default=None,
@@ -36,7 +37,8 @@ def register(subparsers) -> None:
                    help="reduced size (6 + 6 scenes, 2 folds, FLDCRF 1/1): every stage runs")
     p.add_argument("--full", action="store_true",
                    help="the paper's NTU protocol: nested 5x4 CV over the grid 1/1..1/6, "
-                        "2/1..2/3 by mt, FLDCRF x3 and LSTM-(mtn+spa+veh) (about an hour)")
+                        "2/1..2/3 by mt, FLDCRF-(mtn), -(mtn+spa), -(mtn+spa+veh), "
+                        "-(mtn+spa+vta) and LSTM-(mtn+spa+veh) (about an hour)")
     p.add_argument("--models", default=None,
                    help="with --full: comma-separated model families (default fldcrf,lstm)")
     p.add_argument("--resume", action="store_true",
