@@ -92,6 +92,14 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
                    help="do not z-score the features")
 
 
+def add_labelled_table_options(p: argparse.ArgumentParser) -> None:
+    """Feature, column and model options of the commands that build an FLDCRF from a
+    labelled table (fit, stan-data), in the order their help lists them."""
+    add_feature_options(p)
+    add_table_options(p)
+    add_model_options(p)
+
+
 def add_training_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("training")
     g.add_argument("--restarts", type=int, default=1, metavar="R",

@@ -9,10 +9,8 @@ import warnings
 
 from pystanfldcrf.cli._parsers import add_command
 from pystanfldcrf.cli._tables import (
-    add_feature_options,
     add_file_arguments,
-    add_model_options,
-    add_table_options,
+    add_labelled_table_options,
     add_training_options,
     columns_from_args,
     new_model,
@@ -40,9 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "it (a versioned JSON file that also records the table's column names).",
         epilog=EPILOG)
     add_file_arguments(p, table="training table", output=("MODEL", "model file to write (JSON)"))
-    add_feature_options(p)
-    add_table_options(p)
-    add_model_options(p)
+    add_labelled_table_options(p)
     add_training_options(p)
     p.set_defaults(func=run)
 

@@ -12,10 +12,8 @@ import argparse
 from pystanfldcrf import atomic
 from pystanfldcrf.cli._parsers import add_command
 from pystanfldcrf.cli._tables import (
-    add_feature_options,
     add_file_arguments,
-    add_model_options,
-    add_table_options,
+    add_labelled_table_options,
     columns_from_args,
     model_sequences,
     new_model,
@@ -54,9 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--model", default=None, metavar="MODEL",
                    help="a model from `pystanfldcrf fit`: use its settings, feature columns, "
                         "classes and standardisation (the model options are then ignored)")
-    add_feature_options(p)
-    add_table_options(p)
-    add_model_options(p)
+    add_labelled_table_options(p)
     p.set_defaults(func=run)
 
 
