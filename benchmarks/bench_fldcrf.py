@@ -246,6 +246,29 @@ JAAD_RESULTS = Path(__file__).resolve().parents[1] / "reports" / "jaad" / "resul
 JAAD_FLDCRF = ("FLDCRF-mtn", "FLDCRF-mtn+veh", "FLDCRF-mtn+veh+sta")
 
 
+def jaad_protocol_reason() -> str:
+    """Where the JAAD protocol's time goes, from the same committed records."""
+    try:
+        systems = json.loads(JAAD_RESULTS.read_text())["systems"]
+        runs = [systems[name] for name in JAAD_FLDCRF]
+    except (OSError, KeyError, ValueError):
+        return "- JAAD protocol: no record in reports/jaad/results.json."
+    fits = sum(r["n_fits"] for r in runs)
+    inner = [v["total"] for r in runs for v in r["inner_train_seconds"].values()]
+    top = sum(r["inner_train_seconds"].get('{"n_layers": 2, "n_states": 3}', {}).get(
+        "total", 0.0) for r in runs)
+    train = sum(inner) + sum(sum(r["train_seconds_per_fold"]) for r in runs)
+    wall = sum(r["wall_seconds"] for r in runs)
+    return (f"- JAAD protocol (the records): {fits} fits (9 settings x 20 inner parts + 5 "
+            f"refits per system) train for {train / 60:.1f} min in all, {train / fits:.1f} s "
+            f"per fit on average under those runs' load (2/3 alone "
+            f"{100 * top / max(1e-9, sum(inner)):.0f} % of the "
+            f"inner training), i.e. {train / 2 / 60:.1f} min on 2 jobs of the "
+            f"{wall / 60:.1f} min of wall time: the time is the fits themselves; 20 min "
+            "needs fewer or cheaper fits (warm starts, no refit of an identical fit), not "
+            "less overhead.")
+
+
 def jaad_protocol_row() -> str:
     """The JAAD protocol goal, read from the committed run records (this script does not
     run the protocol): the three FLDCRF systems' own run times, summed."""
@@ -425,7 +448,14 @@ def main(argv: list[str] | None = None) -> int:
         f"(optimisation) inside {lc_row['optimizer']:.2f} s of the Stan process (start, "
         f"reading a {sum(map(len, xs)) * D} number data file, writing the CSV) and "
         f"{overhead['prep'] + overhead['json']:.2f} s preparing and writing the data; "
-        "CRFsuite trains in-process on data in memory.",
+        "CRFsuite trains in-process on data in memory. Per step: "
+        f"{lc_row['cpu'] / max(1, lc_row['evals']) * 1e3:.1f} ms of Stan CPU per log density "
+        f"+ gradient evaluation ({lc_row['evals']} of them) against "
+        f"{cs_cpu / max(1, cs_iters) * 1e3:.1f} ms per CRFsuite iteration ({cs_iters}): the "
+        "gap is per-evaluation work, not process overhead. The 15k x 29 emission product is "
+        "differentiated by Stan's reverse mode outside the C++ likelihood; moving it inside "
+        "is the next lever (not measured here).",
+        jaad_protocol_reason(),
         "",
         "## Training (Stan BFGS through cmdstanpy)",
         "",
