@@ -116,6 +116,38 @@ def fit_exponential(ds, ys, name: str = "value") -> tuple[float, float, float]:
     return k, p, l_
 
 
+def image_points(x, y, on_error: str) -> tuple[np.ndarray, np.ndarray]:
+    """The checked arguments of a ``depth`` call: equal-shape finite float arrays, and
+    ``on_error`` one of ON_ERROR (ValueError otherwise)."""
+    if on_error not in ON_ERROR:
+        raise ValueError(f"on_error: expected one of {ON_ERROR}, got {on_error!r}")
+    xs = np.asarray(x, dtype=float)
+    ys = np.asarray(y, dtype=float)
+    if xs.shape != ys.shape:
+        raise ValueError(f"depth: x {xs.shape} and y {ys.shape} differ in shape")
+    if not (np.isfinite(xs).all() and np.isfinite(ys).all()):
+        raise ValueError("depth: NaN or infinite point coordinate")
+    return xs, ys
+
+
+def calibration_lines(lines: dict) -> list[tuple[float, float, float]]:
+    """``{depth_m: (m, c)}`` calibration lines as checked (depth, m, c) numbers
+    (ValueError naming the bad line: depth > 0, m and c finite)."""
+    out = []
+    for d, line in lines.items():
+        try:
+            d = float(d)
+            m, c = (float(v) for v in line)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"depth lines: line at {d!r} must be (m, c) numbers, got "
+                             f"{line!r}") from exc
+        if not (math.isfinite(d) and d > 0 and math.isfinite(m) and math.isfinite(c)):
+            raise ValueError(f"depth lines: depth must be > 0 and m, c finite, got "
+                             f"{d}: ({m}, {c})")
+        out.append((d, m, c))
+    return out
+
+
 @dataclass(frozen=True)
 class DepthLines:
     """Depth-line calibration m(d) = k_m - p_m exp(-d l_m), c(d) = k_c - p_c exp(-d l_c).
@@ -142,20 +174,10 @@ class DepthLines:
         if len(lines) != 3:
             raise ValueError(f"depth lines: need exactly three calibration lines (e.g. at 10, "
                              f"20 and 30 m), got {len(lines)}: depths {sorted(lines)}")
-        ds, ms, cs = [], [], []
-        for d, line in lines.items():
-            try:
-                d = float(d)
-                m, c = (float(v) for v in line)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"depth lines: line at {d!r} must be (m, c) numbers, got "
-                                 f"{line!r}") from exc
-            if not (math.isfinite(d) and d > 0 and math.isfinite(m) and math.isfinite(c)):
-                raise ValueError(f"depth lines: depth must be > 0 and m, c finite, got "
-                                 f"{d}: ({m}, {c})")
-            ds.append(d)
-            ms.append(m)
-            cs.append(c)
+        checked = calibration_lines(lines)
+        ds = [d for d, _, _ in checked]
+        ms = [m for _, m, _ in checked]
+        cs = [c for _, _, c in checked]
         if len(set(ds)) != 3:
             raise ValueError(f"depth lines: depths must be distinct, got {ds}")
         k_m, p_m, l_m = fit_exponential(ds, ms, "m")
@@ -185,14 +207,7 @@ class DepthLines:
         ``on_error``: "raise" (ValueError for points without a depth in ``depth_range``),
         "nan" or "clip" (the nearer end of the range).
         """
-        if on_error not in ON_ERROR:
-            raise ValueError(f"on_error: expected one of {ON_ERROR}, got {on_error!r}")
-        xs = np.asarray(x, dtype=float)
-        ys = np.asarray(y, dtype=float)
-        if xs.shape != ys.shape:
-            raise ValueError(f"depth: x {xs.shape} and y {ys.shape} differ in shape")
-        if not (np.isfinite(xs).all() and np.isfinite(ys).all()):
-            raise ValueError("depth: NaN or infinite point coordinate")
+        xs, ys = image_points(x, y, on_error)
         shape = xs.shape
         xs, ys = xs.ravel(), ys.ravel()
         near, far = self.depth_range
@@ -253,19 +268,9 @@ class ProjectiveDepthLines:
         if not isinstance(lines, dict) or len(lines) < 3:
             raise ValueError("projective depth lines: need a dict {depth: (m, c)} of at least "
                              f"three lines, got {lines!r}")
-        ds, ls = [], []
-        for d, line in lines.items():
-            try:
-                d = float(d)
-                m, c = (float(v) for v in line)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"depth lines: line at {d!r} must be (m, c) numbers, got "
-                                 f"{line!r}") from exc
-            if not (math.isfinite(d) and d > 0 and math.isfinite(m) and math.isfinite(c)):
-                raise ValueError(f"depth lines: depth must be > 0 and m, c finite, got "
-                                 f"{d}: ({m}, {c})")
-            ds.append(d)
-            ls.append((m, -1.0, c))
+        checked = calibration_lines(lines)
+        ds = [d for d, _, _ in checked]
+        ls = [(m, -1.0, c) for _, m, c in checked]
         if len(set(ds)) != len(ds):
             raise ValueError(f"depth lines: depths must be distinct, got {ds}")
         n = len(ds)
@@ -300,14 +305,7 @@ class ProjectiveDepthLines:
     def depth(self, x, y, *, on_error: str = "raise"):
         """Depth (metres) of image point(s) (x, y); ``on_error`` as :meth:`DepthLines.depth`
         (points beyond the horizon or outside ``depth_range``)."""
-        if on_error not in ON_ERROR:
-            raise ValueError(f"on_error: expected one of {ON_ERROR}, got {on_error!r}")
-        xs = np.asarray(x, dtype=float)
-        ys = np.asarray(y, dtype=float)
-        if xs.shape != ys.shape:
-            raise ValueError(f"depth: x {xs.shape} and y {ys.shape} differ in shape")
-        if not (np.isfinite(xs).all() and np.isfinite(ys).all()):
-            raise ValueError("depth: NaN or infinite point coordinate")
+        xs, ys = image_points(x, y, on_error)
         num = self.P[0] * xs + self.P[1] * ys + self.P[2]
         den = self.Q[0] * xs + self.Q[1] * ys + self.Q[2]
         with np.errstate(divide="ignore", invalid="ignore"):
