@@ -65,7 +65,7 @@ from pystanfldcrf.simulate import RoadLayout, SimulationConfig, road_direction, 
 from pystanfldcrf.simulated.context import camera_vehicle_offsets, depth_lines
 from pystanfldcrf.simulated.experiment import NTU_MT_WINDOW
 from pystanfldcrf.simulated.leads import NEVER_PREDICTED_S, stopping_lead_times
-from pystanfldcrf.simulated.probe import ridge_logistic
+from pystanfldcrf.simulated.probe import fold_accuracy
 from pystanfldcrf.simulated.scenes import (
     scene_features,
     scene_seeds,
@@ -248,13 +248,7 @@ def probe(recs: list[dict], seed: int) -> dict:
     folds = stratified_group_kfold([r["sid"] for r in recs], [r["kind"] for r in recs], 5, seed)
 
     def acc(X: np.ndarray) -> float:
-        correct = 0
-        for tr, te in folds:
-            mu, sd = X[tr].mean(0), X[tr].std(0) + 1e-9
-            w = ridge_logistic((X[tr] - mu) / sd, y[tr])
-            z = np.column_stack([(X[te] - mu) / sd, np.ones(len(te))]) @ w
-            correct += int(((z > 0) == (y[te] > 0.5)).sum())
-        return 100.0 * correct / len(y)
+        return fold_accuracy(X, y, folds)
 
     groups = {
         "paper (ncl, ncr, nclf, ncrf)": lambda r: r["table"][["ncl", "ncr", "nclf", "ncrf"]]

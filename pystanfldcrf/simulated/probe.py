@@ -18,6 +18,18 @@ from ..features.context import APPROACHING_COLUMNS
 from .scenes import SceneRecord, camera_columns
 
 
+def fold_accuracy(X: np.ndarray, y: np.ndarray, folds) -> float:
+    """Cross-validated accuracy (%) of ridge logistic regression on the standardised
+    columns of X (standardised with each training part's statistics), pooled over folds."""
+    correct = 0
+    for tr, te in folds:
+        mu, sd = X[tr].mean(0), X[tr].std(0) + 1e-9
+        w = ridge_logistic((X[tr] - mu) / sd, y[tr])
+        z = np.column_stack([(X[te] - mu) / sd, np.ones(len(te))]) @ w
+        correct += int(((z > 0) == (y[te] > 0.5)).sum())
+    return 100.0 * correct / len(y)
+
+
 def ridge_logistic(X: np.ndarray, y: np.ndarray, lam: float = 1.0, n_iter: int = 50
                    ) -> np.ndarray:
     """Weights (last = bias) of an L2-penalised logistic regression by Newton's method."""
@@ -61,13 +73,7 @@ def outcome_probe(records: list[SceneRecord], offsets: tuple[int, ...] = (30, 20
                      -10.0, 30.0)[:, None]
 
     def cv_accuracy(X: np.ndarray) -> float:
-        correct = 0
-        for tr, te in folds:
-            mu, sd = X[tr].mean(0), X[tr].std(0) + 1e-9
-            w = ridge_logistic((X[tr] - mu) / sd, y[tr])
-            z = np.column_stack([(X[te] - mu) / sd, np.ones(len(te))]) @ w
-            correct += int(((z > 0) == (y[te] > 0.5)).sum())
-        return 100.0 * correct / len(y)
+        return fold_accuracy(X, y, folds)
 
     out: dict[str, dict[str, float]] = {}
     for off in offsets:
