@@ -37,18 +37,25 @@ Three measurements:
    predictors and the training-label oracle.
 
 ``--training`` (report: reports/jaad/training_design.md) is a later, separate selection on
-the inner CV only, for the systems' chosen features: how the training sequences are
-weighted (``frames``: every frame once, the paper's likelihood; ``sequences``: sequence n
-weighs mean(T) / T_n per frame, so long crossing segments no longer outweigh short standing
-ones and the label mix of first frames and of all frames agree; ``patterns``: the same,
-then the groups of sequences with the same first and last label, i.e. the four types, weigh
-the same in total, so the draw's 40 starting against 20 stopping sequences no longer
-teach the dynamics a net drift towards crossing; this third variant was added after the
-first two had been compared, on the inner CV only) x the transition prior
-variance (0.1, the present default; 0.01). Rule, fixed before the run: the variant with
-the smallest inner track-age spread (mean of crossing and standing) among those whose
-mean inner balanced accuracy is within 2 points of the best one; the paper's metric does
-not look at age, issue 13 does (predictions that follow the pedestrian, not the track).
+the inner CV only, for the systems' chosen features, over four choices: the motion columns
+(the 27 signed ones, or with the 9 lateral speeds |a0| added, ``spd``); where the online
+filter starts (``sequence``: cold, at the sequence's first frame; ``track``: at the track's
+first sampled frame, the frames before the sequence filtered through as history and not
+scored); how the training sequences are weighted (``frames``: every frame once, the
+paper's likelihood; ``sequences``: sequence n weighs mean(T) / T_n per frame, so long
+crossing segments no longer outweigh short standing ones and the label mix of first frames
+and of all frames agree; ``patterns``: the same, then the groups of sequences with the same
+first and last label, i.e. the four types, weigh the same in total); and the transition
+prior variance (0.1, 0.01). Rule: the issue's criterion first - the variant with the
+smallest larger-of-the-two inner track-age spreads (crossing, standing) among those with a
+mean inner balanced accuracy of at least 60 % (10 points above the constant predictors, so
+a constant cannot win by being flat); variants within 1 point of that smallest spread tie,
+and the tie goes to the higher balanced accuracy. History of this selection, said as it
+happened: its first round (signed columns, cold start) used the rule "smallest mean spread
+within 2 points of the best balanced accuracy" and chose patterns / 0.01, whose outer-test
+age table then showed the remaining drift in a track's first frames; the lateral speeds and
+the track start were added and the rule above set after inner-CV probe runs of this grid
+had been seen (the report also names what the first rule would choose on it).
 """
 
 from __future__ import annotations
@@ -79,7 +86,7 @@ from pystanfldcrf.evaluation import (
     window_table,
 )
 from pystanfldcrf.evaluation.families import training_weights
-from pystanfldcrf.features import EGO_COLUMNS, MOTION_COLUMNS, track_features
+from pystanfldcrf.features import EGO_COLUMNS, MOTION_COLUMNS, SPEED_COLUMNS, track_features
 from pystanfldcrf.jaad import protocol as jp
 from pystanfldcrf.jaad.camera import approximate_camera
 from pystanfldcrf.jaad.features import MOTION_METHOD, MOTION_ORIENTATION
@@ -108,9 +115,14 @@ def track_tables(seq, method: str, orientation: str, smooth: bool = True) -> pd.
                           method=method, orientation=orientation, smooth=smooth)
 
 
-def variant_features(tab: pd.DataFrame, seq, inputs: str = "mtn+veh") -> np.ndarray:
-    x = tab[MOTION_COLUMNS + (EGO_COLUMNS if inputs == "mtn+veh" else [])].to_numpy(float)
-    return x[seq.start:seq.stop]
+def variant_features(tab: pd.DataFrame, seq, inputs: str = "mtn+veh",
+                     speeds: bool = False, history: bool = False):
+    """The variant's (T, D) features of ``seq`` (with ``history``: also the (start, D)
+    features of its track before it)."""
+    cols = (MOTION_COLUMNS + (SPEED_COLUMNS if speeds else [])
+            + (EGO_COLUMNS if inputs == "mtn+veh" else []))
+    x = tab[cols].to_numpy(float)
+    return (x[seq.start:seq.stop], x[:seq.start]) if history else x[seq.start:seq.stop]
 
 
 def scored_of(seqs, proba) -> ScoredSequences:
@@ -139,16 +151,25 @@ def _fit(x_train, y_train, layers, states, transition, weighting="frames") -> FL
 
 
 def _fit_predict(args):
-    x_train, y_train, x_test, layers, states, transition, weighting = args
+    x_train, y_train, x_test, layers, states, transition, weighting, skip = args
     model = _fit(x_train, y_train, layers, states, transition, weighting)
-    return [np.asarray(p) for p in model.predict_proba(x_test, mode="filter")]
+    return [np.asarray(p)[k:] for p, k in
+            zip(model.predict_proba(x_test, mode="filter"), skip, strict=True)]
 
 
 def predict_parts(seqs, X, parts, layers, states, jobs, transition: float = 1.0,
-                  weighting: str = "frames") -> list[list[np.ndarray]]:
-    """Fit on each (train, test) index pair and predict its test part."""
-    tasks = [([X[i] for i in tr], [seqs[i].labels() for i in tr], [X[i] for i in te],
-              layers, states, transition, weighting) for tr, te in parts]
+                  weighting: str = "frames", history=None) -> list[list[np.ndarray]]:
+    """Fit on each (train, test) index pair and predict its test part (each test sequence
+    after its ``history`` frames, which are filtered through and dropped, when given)."""
+    def seen(i):  # what the online filter sees of test sequence i
+        return X[i] if history is None else np.vstack([history[i], X[i]])
+
+    def skipped(i):
+        return 0 if history is None else len(history[i])
+
+    tasks = [([X[i] for i in tr], [seqs[i].labels() for i in tr], [seen(i) for i in te],
+              layers, states, transition, weighting, [skipped(i) for i in te])
+             for tr, te in parts]
     if jobs > 1:
         with ProcessPoolExecutor(jobs) as ex:
             return list(ex.map(_fit_predict, tasks))
@@ -346,10 +367,15 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+TRAINING_SPEEDS = (False, True)
+TRAINING_STARTS = ("sequence", "track")
 TRAINING_WEIGHTS = ("frames", "sequences", "patterns")
 TRAINING_TRANSITIONS = (0.1, 0.01)
-#: balanced-accuracy tolerance (points) of the training-design rule (see the docstring)
-TRAINING_TOLERANCE = 2.0
+#: the rule's floor on the mean inner balanced accuracy and its spread tie (points)
+TRAINING_FLOOR = 60.0
+TRAINING_TIE = 1.0
+#: the first round's rule (kept to report what it would choose): balanced tolerance
+FIRST_RULE_TOLERANCE = 2.0
 CONSTANT_FRAMES = [0, 1, 2, 5, 10, 20, 30, 45, 60, 90]
 
 
@@ -361,34 +387,64 @@ def constant_input_curve(model: FLDCRF) -> np.ndarray:
     return p[CONSTANT_FRAMES, crossing]
 
 
+def choose_training(results: dict) -> tuple:
+    """The --training rule (module docstring) on {key: inner summary}."""
+    ok = [k for k, r in results.items() if r["balanced"] >= TRAINING_FLOOR] or list(results)
+    worst = {k: max(results[k]["spread"].values()) for k in ok}
+    best = min(worst.values())
+    tied = [k for k in ok if worst[k] <= best + TRAINING_TIE]
+    return max(tied, key=lambda k: results[k]["balanced"])
+
+
+def first_rule(results: dict) -> tuple:
+    """The first round's rule: smallest mean spread within 2 points of the best balanced."""
+    best = max(r["balanced"] for r in results.values())
+    eligible = [k for k, r in results.items()
+                if r["balanced"] >= best - FIRST_RULE_TOLERANCE]
+    return min(eligible, key=lambda k: np.mean(list(results[k]["spread"].values())))
+
+
+def _key_text(key) -> str:
+    speeds, start, weighting, transition = key
+    return (f"{'signed + speeds' if speeds else 'signed'} | {start} | {weighting} | "
+            f"{transition:g}")
+
+
 def training_design(args, seqs, plan, layers, states, starts, t_start) -> int:
-    """``--training``: sequence weights x transition prior on the inner CV (module doc)."""
+    """``--training``: columns x filter start x sequence weights x transition prior on the
+    inner CV (module doc)."""
     inner_parts = [(tr, va) for fold in plan for tr, va in fold.inner]
     tables = {s.id: track_tables(s, MOTION_METHOD, MOTION_ORIENTATION) for s in seqs}
-    X = [variant_features(tables[s.id], s, args.inputs) for s in seqs]
     results, curves = {}, {}
     tr0 = plan[0].train
-    for weighting in TRAINING_WEIGHTS:
-        for transition in TRAINING_TRANSITIONS:
-            key = (weighting, transition)
-            t0 = time.perf_counter()
-            preds = predict_parts(seqs, X, inner_parts, layers, states, args.jobs, transition,
-                                  weighting)
-            results[key] = inner_summary(seqs, plan, preds, starts)
-            curves[key] = constant_input_curve(_fit(
-                [X[i] for i in tr0], [seqs[i].labels() for i in tr0], layers, states,
-                transition, weighting))
-            print(f"{key}: inner balanced {results[key]['balanced']:.1f}, spread "
-                  f"{results[key]['spread']} ({time.perf_counter() - t0:.0f} s)",
-                  file=sys.stderr)
-    best = max(r["balanced"] for r in results.values())
-    eligible = [k for k, r in results.items() if r["balanced"] >= best - TRAINING_TOLERANCE]
-    chosen = min(eligible, key=lambda k: np.mean(list(results[k]["spread"].values())))
+    for speeds in TRAINING_SPEEDS:
+        feats = [variant_features(tables[s.id], s, args.inputs, speeds, history=True)
+                 for s in seqs]
+        X = [x for x, _ in feats]
+        H = [h for _, h in feats]
+        for start in TRAINING_STARTS:
+            for weighting in TRAINING_WEIGHTS:
+                for transition in TRAINING_TRANSITIONS:
+                    key = (speeds, start, weighting, transition)
+                    t0 = time.perf_counter()
+                    preds = predict_parts(seqs, X, inner_parts, layers, states, args.jobs,
+                                          transition, weighting,
+                                          H if start == "track" else None)
+                    results[key] = inner_summary(seqs, plan, preds, starts)
+                    if start == "sequence":
+                        curves[(speeds, weighting, transition)] = constant_input_curve(_fit(
+                            [X[i] for i in tr0], [seqs[i].labels() for i in tr0], layers,
+                            states, transition, weighting))
+                    print(f"{_key_text(key)}: inner balanced {results[key]['balanced']:.1f}, "
+                          f"spread {results[key]['spread']} ({time.perf_counter() - t0:.0f} s)",
+                          file=sys.stderr)
+    chosen = choose_training(results)
+    first = first_rule(results)
     wall = time.perf_counter() - t_start
     y0 = [seqs[i].labels() for i in tr0]
-    first = float(np.mean([lab[0] == CROSSING for lab in y0]) * 100)
+    first_share = float(np.mean([lab[0] == CROSSING for lab in y0]) * 100)
     share = float(np.mean(np.concatenate(y0) == CROSSING) * 100)
-    lines = ["# JAAD: how the FLDCRF is trained (inner-CV selection)", "",
+    lines = ["# JAAD: how the FLDCRF is trained and filtered (inner-CV selection)", "",
              f"Command: `.venv/bin/python benchmarks/jaad_diagnostics.py --training --setting "
              f"{args.setting} --inputs {args.inputs} --jobs {args.jobs} --out {args.out}` "
              f"({wall / 60:.1f} min). "
@@ -401,31 +457,42 @@ def training_design(args, seqs, plan, layers, states, starts, t_start) -> int:
              "balanced accuracy = mean of the four types' accuracies, pooled over each outer "
              "training part's inner validation parts, then averaged over the 5 outer training "
              "parts; age spread = max - min accuracy over the track-age bins with >= 30 "
-             "frames. Outer test parts are not used.", "",
-             "| sequence weights | transition prior | " + " | ".join(WINDOWS)
-             + " | mean | age spread crossing | age spread standing |"
-             + " P(crossing) on a constant input, frames " + ", ".join(
-                 str(f) for f in CONSTANT_FRAMES) + " |",
-             "|" + "---|" * (len(WINDOWS) + 6)]
+             "frames (per outer training part, then averaged). Outer test parts are not "
+             "used.", "",
+             "| motion columns | filter start | sequence weights | transition prior | "
+             + " | ".join(WINDOWS) + " | mean | age spread crossing | age spread standing |",
+             "|" + "---|" * (len(WINDOWS) + 7)]
     for key, r in results.items():
-        mark = " **(chosen)**" if key == chosen else ""
-        lines.append(f"| {key[0]}{mark} | {key[1]:g} | " + " | ".join(
+        mark = (" **(chosen)**" if key == chosen else "") + (
+            " (first rule)" if key == first else "")
+        lines.append(f"| {_key_text(key)}{mark} | " + " | ".join(
             f"{r['balanced_windows'][w]:.1f}" for w in WINDOWS) + f" | {r['balanced']:.1f} | "
-            f"{r['spread']['crossing']:.1f} | {r['spread']['standing']:.1f} | "
-            + " ".join(f"{v:.2f}" for v in curves[key]) + " |")
+            f"{r['spread']['crossing']:.1f} | {r['spread']['standing']:.1f} |")
     lines += ["", "Inner-validation accuracy (%) per 10-frame bin of track age (mean over the "
               "outer training parts; all bins, also those with < 30 frames):", "",
-              "| sequence weights | transition prior | type | " + " | ".join(ja.AGE_BINS)
-              + " |", "|" + "---|" * (len(ja.AGE_BINS) + 3)]
+              "| motion columns | filter start | sequence weights | transition prior | type | "
+              + " | ".join(ja.AGE_BINS) + " |", "|" + "---|" * (len(ja.AGE_BINS) + 5)]
     for key, r in results.items():
         for typ, bins in r["ages"].items():
-            lines.append(f"| {key[0]} | {key[1]:g} | {typ} | " + " | ".join(
+            lines.append(f"| {_key_text(key)} | {typ} | " + " | ".join(
                 f"{bins[b]:.0f}" if b in bins else "-" for b in ja.AGE_BINS) + " |")
-    lines += ["", f"Best mean balanced accuracy {best:.1f}; within {TRAINING_TOLERANCE:g} "
-              f"points: {', '.join(f'{k[0]}/{k[1]:g}' for k in eligible)}. Chosen: "
-              f"**sequence weights {chosen[0]}, transition prior {chosen[1]:g}**. The constant-"
-              f"input curve is one fit on the first outer training part ({len(tr0)} sequences; "
-              f"crossing: {first:.0f} % of first frames, {share:.0f} % of all frames).", ""]
+    lines += ["", "P(crossing) of one fit on the first outer training part "
+              f"({len(tr0)} sequences; crossing: {first_share:.0f} % of first frames, "
+              f"{share:.0f} % of all frames) when every frame is the training mean (cold "
+              "start), at frames " + ", ".join(str(f) for f in CONSTANT_FRAMES) + ":", "",
+              "| motion columns | sequence weights | transition prior | P(crossing) |",
+              "|---|---|---|---|"]
+    for (speeds, weighting, transition), curve in curves.items():
+        lines.append(f"| {'signed + speeds' if speeds else 'signed'} | {weighting} | "
+                     f"{transition:g} | " + " ".join(f"{v:.2f}" for v in curve) + " |")
+    ok = [k for k, r in results.items() if r["balanced"] >= TRAINING_FLOOR]
+    lines += ["", f"{len(ok)} of {len(results)} variants reach the {TRAINING_FLOOR:g} % "
+              f"floor. Chosen: **{_key_text(chosen).replace(' | ', ', ')}** (larger spread "
+              f"{max(results[chosen]['spread'].values()):.1f}, balanced "
+              f"{results[chosen]['balanced']:.1f} %). The first round's rule would choose "
+              f"{_key_text(first).replace(' | ', ', ')} (larger spread "
+              f"{max(results[first]['spread'].values()):.1f}, balanced "
+              f"{results[first]['balanced']:.1f} %).", ""]
     write_report(args.out, lines)
     print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
     return 0

@@ -114,6 +114,14 @@ point gives a0 (the current lateral velocity), a1 and a2. With tau >= 4 the fit 
 2 from the fourth frame on; for the first frames (n < 3) the degree drops to n - 1 (a2, and
 for n = 1 also a1, are 0) and the first frame's features are 0, so the features stay causal.
 Columns: a0 of the 9 points, then a1 (9), then a2 (9).
+
+Lateral speeds (beyond the paper)
+---------------------------------
+:func:`lateral_speeds` gives |a0| of the 9 points (:data:`SPEED_COLUMNS`, feature group
+"spd" of :mod:`.table`): how fast each point moves sideways now, whichever way. A linear
+potential on the signed a0 sees a pedestrian walking left and one walking right as
+opposite evidence; on |a0| both read as walking, while the signed columns keep the
+direction.
 """
 
 from __future__ import annotations
@@ -133,6 +141,8 @@ METHODS = ("paper", "pinhole", "raw")
 #: methods of :func:`motion_features`: those of :func:`lateral_displacement` and "scaled"
 MOTION_METHODS = METHODS + ("scaled",)
 ORIENTATIONS = ("signed", "heading")
+#: |a0| of the 9 points (:func:`lateral_speeds`)
+SPEED_COLUMNS: list[str] = [f"mtn_speed_{i}" for i in range(9)]
 
 
 def box_points(box) -> np.ndarray:
@@ -271,3 +281,12 @@ def motion_features(boxes, camera: Camera, tau: int = 10, method: str = "paper",
                          for t in range(1, len(boxes))])  # (T-1, 9)
     feats = _fit_windows(disp, int(tau))
     return orient_by_heading(feats) if orientation == "heading" else feats
+
+
+def lateral_speeds(features: np.ndarray) -> np.ndarray:
+    """(T, 9) lateral speeds |a0| of the 9 points from (T, 27) motion features (see the
+    module docstring, "Lateral speeds")."""
+    f = np.asarray(features, dtype=float)
+    if f.ndim != 2 or f.shape[1] != 27:
+        raise ValueError(f"features: expected a (T, 27) motion-feature array, got {f.shape}")
+    return np.abs(f[:, :9])

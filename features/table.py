@@ -21,7 +21,7 @@ from .context import (
 )
 from .depth import DepthLines, depth_from_height
 from .flow import flow_speeds, to_gray
-from .motion import MOTION_COLUMNS, motion_features
+from .motion import MOTION_COLUMNS, SPEED_COLUMNS, lateral_speeds, motion_features
 from .spatial import SPATIAL_COLUMNS, as_mask, spatial_context
 from .tracks import interpolate_gaps, smooth_track
 
@@ -32,6 +32,8 @@ logger = logging.getLogger(__name__)
 #: "ntu" and "ego" name one style explicitly.
 FEATURE_GROUPS: dict[str, list[str]] = {
     "mtn": MOTION_COLUMNS,
+    # beyond the paper: the lateral speeds |a0| of the 9 points (direction-free)
+    "spd": SPEED_COLUMNS,
     "spa": SPATIAL_COLUMNS,
     "ntu": VEHICLE_COLUMNS,
     "ego": EGO_COLUMNS,
@@ -147,7 +149,8 @@ def track_features(
       ``image_size`` or the frames), else a 1920 x 1080 image with ``hfov_deg`` (warning);
       ``method`` ("paper" by default, "pinhole", "raw" or the scale-free "scaled") and
       ``orientation`` ("signed" by default, or "heading") as in
-      :func:`~pystanfldcrf.features.motion_features`.
+      :func:`~pystanfldcrf.features.motion_features`; "spd" (always): their lateral
+      speeds ``mtn_speed_{0..8}`` = |a0| (:func:`~pystanfldcrf.features.lateral_speeds`).
     * "spa": ``road_masks`` - one H x W mask / image path for all frames, or a list (or a
       (T, H, W) array) with one per frame -> ``spa_below, spa_left, spa_right``.
     * "veh", NTU style: ``vehicles`` (per frame a (V_t, 4) array of vehicle boxes, V_t may
@@ -191,6 +194,7 @@ def track_features(
                                     "y2": sm[:, 3]}
     mtn = motion_features(sm, cam, tau=tau, method=method, orientation=orientation)
     table.update(zip(MOTION_COLUMNS, mtn.T, strict=True))
+    table.update(zip(SPEED_COLUMNS, lateral_speeds(mtn).T, strict=True))
 
     if road_masks is not None:
         per_frame = isinstance(road_masks, list | tuple) or (

@@ -23,6 +23,13 @@ the (setting, variant) of highest mt (ties: first in grid order) is refitted on 
 outer training part and evaluated on the outer test part. Every outer test sequence is
 predicted exactly once, by a model that never saw its video.
 
+History (``CVData.history``, optional): frames of a sequence's track *before* its first
+scored frame. An online predictor has been filtering since the track began, so every
+evaluated sequence is predicted as history + sequence and the history's predictions are
+dropped: the scored frames get P(y_t | x_1..t) from the track's first frame x_1, not from a
+cold start at the sequence's first frame. Training never sees the history (it has no
+labels in the protocol).
+
 Single-setting mode (``n_inner=0`` with a one-setting grid): nothing to select, so no
 inner fits; the setting is fitted on each outer training part and evaluated on its test
 part (plain grouped, stratified k-fold CV through the same code).
@@ -100,6 +107,9 @@ class CVData:
     groups: list[str]
     ids: list[str]
     fps: float = 15.0
+    #: per sequence, (H_i, D) features of its track before the first scored frame (H_i may
+    #: be 0), filtered through but neither scored nor trained on; None = no history
+    history: list[np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.X)
@@ -111,12 +121,33 @@ class CVData:
             if np.asarray(x).ndim != 2 or len(x) != len(y):
                 raise ValueError(f"sequence {self.ids[i]}: X has shape {np.shape(x)} but "
                                  f"y has length {len(y)}")
+        if self.history is not None:
+            if len(self.history) != n:
+                raise ValueError(f"CVData.history has length {len(self.history)}, expected "
+                                 f"{n} (one per sequence)")
+            for i, (h, x) in enumerate(zip(self.history, self.X, strict=True)):
+                h = np.asarray(h)
+                if h.ndim != 2 or h.shape[1] != np.shape(x)[1]:
+                    raise ValueError(f"sequence {self.ids[i]}: history has shape {h.shape}, "
+                                     f"expected (H, {np.shape(x)[1]}) like X")
+                if not np.isfinite(h).all():
+                    raise ValueError(f"sequence {self.ids[i]}: history has non-finite values")
 
     def subset(self, idx: Sequence[int]) -> CVData:
         idx = list(idx)
         return CVData([self.X[i] for i in idx], [self.y[i] for i in idx],
                       [self.types[i] for i in idx], [self.events[i] for i in idx],
-                      [self.groups[i] for i in idx], [self.ids[i] for i in idx], self.fps)
+                      [self.groups[i] for i in idx], [self.ids[i] for i in idx], self.fps,
+                      None if self.history is None else [self.history[i] for i in idx])
+
+    def with_history(self, i: int) -> np.ndarray:
+        """Sequence i's features as an online predictor sees them: history, then X."""
+        if self.history is None or len(self.history[i]) == 0:
+            return np.ascontiguousarray(self.X[i])
+        return np.ascontiguousarray(np.vstack([self.history[i], self.X[i]]))
+
+    def history_length(self, i: int) -> int:
+        return 0 if self.history is None else len(self.history[i])
 
 
 @dataclass
@@ -156,9 +187,15 @@ def setting_key(setting: dict) -> str:
     return json.dumps(setting, sort_keys=True)
 
 
-def _run_fit(family: ModelFamily, setting: dict, X_train, y_train, X_eval, seed: int
-             ) -> FitResult:
-    return family.fit_predict(setting, X_train, y_train, X_eval, seed)
+def _run_fit(family: ModelFamily, setting: dict, X_train, y_train, X_eval, seed: int,
+             skip: list[int] | None = None) -> FitResult:
+    """One fit; ``skip[j]``: leading (history) frames of X_eval[j] whose predictions are
+    dropped (see the module docstring)."""
+    result = family.fit_predict(setting, X_train, y_train, X_eval, seed)
+    if skip is not None and any(skip):
+        result.proba = {v: [np.asarray(p)[k:] for p, k in zip(ps, skip, strict=True)]
+                        for v, ps in result.proba.items()}
+    return result
 
 
 def _scored(data: CVData, classes: list[int], proba: list[np.ndarray]) -> ScoredSequences:
@@ -229,8 +266,8 @@ def run_nested_cv(family: ModelFamily, data: CVData, *, n_outer: int = 5, n_inne
         # (pickling and Dask make C arrays of the Fortran-ordered feature-table views, and
         # the fits' floating-point results depend on the layout)
         return (family, setting, [np.ascontiguousarray(data.X[i]) for i in tr],
-                [data.y[i] for i in tr], [np.ascontiguousarray(data.X[i]) for i in ev],
-                fit_seed)
+                [data.y[i] for i in tr], [data.with_history(i) for i in ev], fit_seed,
+                [data.history_length(i) for i in ev])
 
     def handle(tag, get_result):
         kind, key = tag

@@ -10,10 +10,19 @@ so the motion window has history at the sequence start:
   heading-oriented construction of :mod:`pystanfldcrf.features.motion`, chosen on the
   inner cross-validation of the outer training parts, see reports/jaad/diagnostics.md;
   ``method="paper", orientation="signed"`` is the paper's appendix-B construction);
+  With :data:`LATERAL_SPEEDS`, a system with ``mtn`` also gets the 9 lateral speeds |a0|
+  (group ``spd``, beyond the paper: a linear potential on signed a0 reads walking left and
+  walking right as opposite evidence), chosen on the inner CV (reports/jaad/
+  training_design.md);
 - ``veh``: JAAD-style ego context: ego_dep = pedestrian depth from the box height
   (1.7 m tall, the camera above) and the ego velocity label one-hot (stopped /
   moving_slow / moving_fast, acceleration labels imputed from the nearest frame);
 - ``sta`` (beyond the paper): ped_crossing, ped_sign, stop_sign, traffic light one-hot.
+
+History (:data:`FILTER_FROM` = "track"): the online predictors filter from the track's
+first sampled frame, so :func:`cv_data` gives every sequence the features of its track
+before its first frame as ``CVData.history`` (see :mod:`..evaluation.protocol`); "sequence"
+starts them cold at the sequence's first frame.
 
 Systems (:data:`JAAD_SYSTEMS`): "mtn", "mtn+veh" (the paper's final system) and
 "mtn+veh+sta".
@@ -31,6 +40,12 @@ from .rules import PRED_AHEAD, JAADSequence
 #: the JAAD systems' motion features (``track_features(method=..., orientation=...)``)
 MOTION_METHOD = "scaled"
 MOTION_ORIENTATION = "signed"
+#: the JAAD systems' motion columns include the lateral speeds |a0| (group "spd")
+LATERAL_SPEEDS = True
+#: where the online predictors start filtering: "track" (its first sampled frame; the
+#: frames before a sequence are its history) or "sequence" (a cold start at its first frame)
+FILTER_FROM = "track"
+FILTER_STARTS = ("track", "sequence")
 JAAD_SYSTEMS: tuple[str, ...] = ("mtn", "mtn+veh", "mtn+veh+sta")
 
 
@@ -57,32 +72,58 @@ def track_table(seq: JAADSequence, method: str | None = None,
                           else orientation)
 
 
-def sequence_features(seq: JAADSequence, feature_set: str,
-                      table: pd.DataFrame | None = None) -> tuple[np.ndarray, list[str]]:
-    """(T, D) features of the sequence for a named feature set, and the column names."""
-    from pystanfldcrf.features import feature_columns
+def system_columns(feature_set: str, columns, lateral_speeds: bool | None = None
+                   ) -> list[str]:
+    """The columns of a JAAD system: ``feature_columns(feature_set)``, with the lateral
+    speeds after the motion columns when ``lateral_speeds`` (default
+    :data:`LATERAL_SPEEDS`) and the set has ``mtn``."""
+    from pystanfldcrf.features import MOTION_COLUMNS, SPEED_COLUMNS, feature_columns
 
+    cols = feature_columns(feature_set, columns)
+    speeds = LATERAL_SPEEDS if lateral_speeds is None else lateral_speeds
+    if speeds and "mtn" in feature_set.split("+") and "spd" not in feature_set.split("+"):
+        k = cols.index(MOTION_COLUMNS[-1]) + 1
+        cols = cols[:k] + SPEED_COLUMNS + cols[k:]
+    return cols
+
+
+def sequence_features(seq: JAADSequence, feature_set: str,
+                      table: pd.DataFrame | None = None, *, lateral_speeds: bool | None = None,
+                      history: bool = False):
+    """(T, D) features of the sequence for a named feature set, and the column names
+    (:func:`system_columns`); with ``history``, also the (start, D) features of the track
+    before the sequence: (x, columns, history)."""
     table = track_table(seq) if table is None else table
-    cols = feature_columns(feature_set, table.columns)
-    x = table[cols].to_numpy(dtype=float)[seq.start:seq.stop]
-    if not np.isfinite(x).all():
-        bad = [c for c, ok in zip(cols, np.isfinite(x).all(axis=0), strict=True) if not ok]
+    cols = system_columns(feature_set, table.columns, lateral_speeds)
+    values = table[cols].to_numpy(dtype=float)[:seq.stop]
+    if not np.isfinite(values).all():
+        bad = [c for c, ok in zip(cols, np.isfinite(values).all(axis=0), strict=True)
+               if not ok]
         raise ValueError(f"sequence {seq.id}: non-finite feature values in columns {bad}")
-    return x, cols
+    x = values[seq.start:]
+    return (x, cols, values[:seq.start]) if history else (x, cols)
 
 
 def cv_data(sequences: list[JAADSequence], feature_set: str,
             tables: dict[str, pd.DataFrame] | None = None,
-            pred_ahead: int = PRED_AHEAD) -> tuple[CVData, list[str]]:
-    """The protocol's CVData for a system (training labels with pred_ahead)."""
+            pred_ahead: int = PRED_AHEAD, *, filter_from: str | None = None,
+            lateral_speeds: bool | None = None) -> tuple[CVData, list[str]]:
+    """The protocol's CVData for a system (training labels with pred_ahead); with
+    ``filter_from="track"`` (default :data:`FILTER_FROM`) each sequence's history is its
+    track before its first frame."""
+    start = FILTER_FROM if filter_from is None else filter_from
+    if start not in FILTER_STARTS:
+        raise ValueError(f"filter_from: expected one of {FILTER_STARTS}, got {start!r}")
     tables = {} if tables is None else tables
-    X, cols = [], []
+    X, H, cols = [], [], []
     for s in sequences:
         if s.id not in tables:
             tables[s.id] = track_table(s)
-        x, cols = sequence_features(s, feature_set, tables[s.id])
+        x, cols, h = sequence_features(s, feature_set, tables[s.id],
+                                       lateral_speeds=lateral_speeds, history=True)
         X.append(x)
+        H.append(h)
     data = CVData(X, [s.labels(pred_ahead) for s in sequences], [s.type for s in sequences],
                   [s.event for s in sequences], [s.video for s in sequences],
-                  [s.id for s in sequences], 15.0)
+                  [s.id for s in sequences], 15.0, H if start == "track" else None)
     return data, cols

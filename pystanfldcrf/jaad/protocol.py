@@ -25,6 +25,8 @@ from ..machine import machine_description
 from . import rules
 from .camera import HFOV_DEG
 from .features import (
+    FILTER_FROM,
+    LATERAL_SPEEDS,
     MOTION_METHOD,
     MOTION_ORIENTATION,
     cv_data,
@@ -39,9 +41,10 @@ QUICK_PROTOCOL = {"n_outer": 3, "n_inner": 2, "per_type": 10}
 #: prior variance of the FLDCRF transition weights on JAAD (the other groups keep 1.0) and
 #: the weighting of the training sequences (:data:`..evaluation.families.SEQUENCE_WEIGHTS`),
 #: chosen on the inner cross-validation only: the features and 0.1 first
-#: (reports/jaad/diagnostics.md), then weights x prior (reports/jaad/training_design.md)
+#: (reports/jaad/diagnostics.md), then lateral speeds x filter start x weights x prior
+#: (reports/jaad/training_design.md; with .features.LATERAL_SPEEDS and .FILTER_FROM)
 JAAD_TRANSITION_SIGMA2 = 0.01
-JAAD_SEQUENCE_WEIGHTS = "patterns"
+JAAD_SEQUENCE_WEIGHTS = "sequences"
 DEFAULT_SYSTEMS = {"fldcrf": ("mtn", "mtn+veh", "mtn+veh+sta"), "lstm": ("mtn", "mtn+veh")}
 
 
@@ -117,6 +120,7 @@ def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, se
     proto = dict(QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL, quick=prep.quick, seed=seed,
                  grid=get_family(model).settings(prep.quick),
                  motion=f"{MOTION_METHOD}/{MOTION_ORIENTATION}",
+                 lateral_speeds=LATERAL_SPEEDS, filter_from=FILTER_FROM,
                  family=default_family_kwargs(model),
                  ranges=[[int(s.start), int(s.stop), int(s.event)] for s in prep.sequences])
     if selection != "mt":  # (records of mt runs keep their fingerprint)
@@ -144,7 +148,9 @@ def protocol_description(prep: PreparedSequences, models, systems, seed: int, jo
         "models": list(models), "feature_sets": {m: list(s) for m, s in systems.items()},
         "camera": f"approximate pinhole, principal point at the image centre, hfov "
                   f"{HFOV_DEG:g} deg",
-        "motion_features": {"method": MOTION_METHOD, "orientation": MOTION_ORIENTATION},
+        "motion_features": {"method": MOTION_METHOD, "orientation": MOTION_ORIENTATION,
+                            "lateral_speeds": LATERAL_SPEEDS},
+        "filter_from": FILTER_FROM,
         "fldcrf_family": default_family_kwargs("fldcrf"),
         "frames": sum(s.n_frames for s in prep.sequences),
         "rules": {"min_run_s": rules.MIN_RUN_S, "min_history": rules.MIN_HISTORY,
