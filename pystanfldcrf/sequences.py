@@ -138,6 +138,10 @@ def _as_label_vector(v: Any, name: str) -> np.ndarray:
                          f"{arr.shape}")
     if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains a non-finite label")
+    if arr.dtype.kind == "f" and np.any(arr != np.round(arr)):
+        bad = arr[arr != np.round(arr)][0]
+        raise ValueError(f"{name} looks continuous (label {bad:g}): per-frame labels are "
+                         "classes (integers or strings), not probabilities")
     if arr.dtype.kind == "O":
         raise ValueError(f"{name} has labels of mixed types; use one type (ints or strings)")
     return arr

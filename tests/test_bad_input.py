@@ -249,6 +249,9 @@ CASES: list[Case] = [
     Case("nan label", "FLDCRF.fit",
          lambda c: FLDCRF().fit(_X(), [np.array([0, 1, np.nan, 1, 0, 1])] + _y(3)),
          ValueError, r"y\[0\] contains a non-finite label"),
+    Case("probabilities as labels", "FLDCRF.fit",
+         lambda c: FLDCRF().fit(_X(), [np.array([0, 1, 0.5, 1, 0, 1])] + _y(3)),
+         ValueError, r"y\[0\] looks continuous \(label 0\.5\)"),
     Case("label sequences vs sequences", "FLDCRF.fit", lambda c: FLDCRF().fit(_X(), _y(3)),
          ValueError, r"y has 3 label sequences but X has 4"),
     # ------------------------------------------------------------- FLDCRF: settings

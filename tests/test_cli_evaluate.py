@@ -101,6 +101,22 @@ def test_plain_accuracy_without_event_columns(fitted, tmp_path, capsys, eval_dat
     assert f"per-frame accuracy: {100 * np.mean(pred == truth):.2f} %" in stdout
 
 
+def test_labels_the_model_never_saw_are_counted_and_named(fitted, tmp_path, capsys,
+                                                          eval_data):
+    df = to_frame(eval_data).drop(columns=["type", "event_frame"])
+    relabel = df["seq"] == eval_data[0]["id"]
+    df.loc[relabel, "label"] = 7          # a class the model was never trained on
+    out = tmp_path / "eval"
+    rc, stdout, err = run_cli(["evaluate", fitted, write(df, tmp_path / "t.csv"), "-o", out],
+                              capsys)
+    assert rc == 0, err
+    entry = json.loads((out / "results.json").read_text())["systems"]["FLDCRF"]
+    assert entry["unseen_labels"] == {"7": int(relabel.sum())}
+    assert entry["class_accuracy"]["7"] == 0.0
+    assert f"never saw in training, counted as errors: 7 ({int(relabel.sum())} frames)" \
+        in stdout
+
+
 def test_rerun_replaces_outputs_and_removes_stale_ones(fitted, tmp_path, capsys, eval_data):
     out = tmp_path / "eval"
     timed = write(to_frame(eval_data), tmp_path / "timed.csv")

@@ -154,6 +154,9 @@ def _plain(model, data: SequenceTable, proba: list[np.ndarray], args, tmp: Path)
     entry = {"frame_accuracy": float(np.mean(flat == truth) * 100.0),
              "class_accuracy": per_class, "confusion": confusion,
              "n_sequences": len(data.ids), "n_frames": data.n_frames}
+    unseen = sorted(set(np.unique(truth).tolist()) - set(classes.tolist()))
+    if unseen:  # the model can never predict them: every such frame counts as an error
+        entry["unseen_labels"] = {str(c): int(np.sum(truth == c)) for c in unseen}
     protocol = {"command": "pystanfldcrf evaluate", "model": str(args.model),
                 "table": str(args.table), "mode": args.mode, "features": data.features,
                 "columns": data.columns.as_dict(), "time_aligned": False}
@@ -194,6 +197,9 @@ def run(args: argparse.Namespace) -> int:
             shutil.rmtree(tmp, ignore_errors=True)
     print(f"{args.table}: {len(data.ids)} sequences, {data.n_frames} frames ({args.mode})")
     print(f"per-frame accuracy: {entry['frame_accuracy']:.2f} %")
+    if entry.get("unseen_labels"):
+        counts = ", ".join(f"{c} ({n} frames)" for c, n in entry["unseen_labels"].items())
+        print(f"warning: labels the model never saw in training, counted as errors: {counts}")
     if data.has_events:
         if "label_accuracy" in entry:
             print(f"accuracy against the label column: {entry['label_accuracy']:.2f} %")
