@@ -89,7 +89,7 @@ from pystanfldcrf.evaluation.families import training_weights
 from pystanfldcrf.features import EGO_COLUMNS, MOTION_COLUMNS, SPEED_COLUMNS, track_features
 from pystanfldcrf.jaad import protocol as jp
 from pystanfldcrf.jaad.camera import approximate_camera
-from pystanfldcrf.jaad.features import MOTION_METHOD, MOTION_ORIENTATION
+from pystanfldcrf.jaad.features import LATERAL_SPEEDS, MOTION_METHOD, MOTION_ORIENTATION
 from pystanfldcrf.jaad.protocol import JAAD_SEQUENCE_WEIGHTS, JAAD_TRANSITION_SIGMA2
 from pystanfldcrf.jaad.report import analysis as ja
 from pystanfldcrf.jaad.report import tables as jt
@@ -507,7 +507,7 @@ def dynamics(args, seqs, plan, layers, states) -> int:
     dynamics alone, i.e. from the time since the sequence's start."""
     tr = plan[0].train
     tables = {seqs[i].id: track_tables(seqs[i], MOTION_METHOD, MOTION_ORIENTATION) for i in tr}
-    X = [variant_features(tables[seqs[i].id], seqs[i]) for i in tr]
+    X = [variant_features(tables[seqs[i].id], seqs[i], speeds=LATERAL_SPEEDS) for i in tr]
     y = [seqs[i].labels() for i in tr]
     model = _fit(X, y, layers, states, JAAD_TRANSITION_SIGMA2, JAAD_SEQUENCE_WEIGHTS)
     crossing = list(model.classes_).index(CROSSING)
@@ -519,7 +519,8 @@ def dynamics(args, seqs, plan, layers, states) -> int:
              "Command: `.venv/bin/python benchmarks/jaad_diagnostics.py --dynamics --setting "
              f"{args.setting} --out {args.out}`. Machine: {machine_description()}.", "",
              " ".join((dynamics.__doc__ or "").split("\n\n", 1)[1].split()), "",
-             f"FLDCRF {layers}/{states}, features {MOTION_METHOD}/{MOTION_ORIENTATION} + veh, "
+             f"FLDCRF {layers}/{states}, features {MOTION_METHOD}/{MOTION_ORIENTATION}"
+             + (" + lateral speeds" if LATERAL_SPEEDS else "") + " + veh, "
              f"transition prior variance {JAAD_TRANSITION_SIGMA2:g}, sequence weights "
              f"{JAAD_SEQUENCE_WEIGHTS}; training part: "
              f"{len(tr)} sequences, {sum(len(v) for v in y)} frames. Training labels "
@@ -542,8 +543,10 @@ def dynamics(args, seqs, plan, layers, states) -> int:
               "filtered probability drifts with the time since the sequence's start whatever "
               "the input, and on JAAD every sequence starts near its track's start. Here "
               f"P(crossing) changes by {p[90, crossing] - p[0, crossing]:+.2f} over the "
-              "first 90 frames (with the paper's frame weights and prior 0.1: 0.34 -> 0.79, "
-              "reports/jaad/training_design.md).", ""]
+              "first 90 frames of a cold start (with the paper's frame weights and prior 0.1: "
+              "0.34 -> 0.79, reports/jaad/training_design.md). The systems filter from the "
+              "track's first frame (`jaad.features.FILTER_FROM`), so a sequence's first "
+              "scored frame is not the filter's first frame.", ""]
     write_report(args.out, lines)
     print(f"wrote {args.out}", file=sys.stderr)
     return 0

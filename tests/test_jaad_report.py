@@ -36,6 +36,28 @@ def test_track_age_accuracy_bins_by_frames_since_the_track_start():
         analysis.track_age_accuracy(sc, {"c": 5})
 
 
+def test_age_spread_interval_resamples_whole_sequences():
+    # crossing: every sequence right at every age -> the spread is 0 in every draw;
+    # standing: half the sequences wrong from track age 30 on -> spread 50 in the full
+    # draw, and the draws of sequences move it both ways
+    n, T = 8, 60
+    cross = [onehot([CROSSING] * T) for _ in range(n)]
+    stand = [onehot([NOT_CROSSING] * T) if k % 2 else
+             onehot([NOT_CROSSING] * 30 + [CROSSING] * 30) for k in range(n)]
+    ids = [f"c{k}" for k in range(n)] + [f"s{k}" for k in range(n)]
+    sc = ScoredSequences(cross + stand, [NOT_CROSSING, CROSSING],
+                         ["crossing"] * n + ["standing"] * n, [30] * (2 * n), ids)
+    starts = dict.fromkeys(ids, 0)
+    ages = analysis.track_age_accuracy(sc, starts)
+    assert analysis.age_spread(ages["standing"]) == 50.0
+    ci = analysis.age_spread_interval(sc, starts, n_boot=500, seed=1)
+    assert ci["crossing"] == (0.0, 0.0)
+    lo, hi = ci["standing"]
+    assert lo < 50.0 < hi and hi - lo >= 20.0
+    assert ci == analysis.age_spread_interval(sc, starts, n_boot=500, seed=1)  # seeded
+    assert "stopping" not in ci
+
+
 def _entry(types, preds, events):
     sc = ScoredSequences([onehot(p) for p in preds], [NOT_CROSSING, CROSSING], types, events)
     return scored_entry(sc), sc

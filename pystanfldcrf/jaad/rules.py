@@ -34,9 +34,11 @@ Every rule, in order (constants are module attributes so that reports quote them
    motion features use a window of :data:`FEATURE_WINDOW` frames (tau = 10), so from the
    track's 10th sampled frame on every frame has its full window (features are computed
    on the whole track and then cut, so a sequence that starts later still has its
-   history). Eligibility: the event frame lies in that range; there is no other minimum
-   before or after the event (the paper uses sequences with 1.2 s of history and its
-   windows pool the frames each sequence has; :func:`crop`).
+   history; the online predictors filter through that history from the track's first
+   frame without scoring it, :data:`.features.FILTER_FROM`). Eligibility: the event frame
+   lies in that range; there is no other minimum before or after the event (the paper uses
+   sequences with 1.2 s of history and its windows pool the frames each sequence has;
+   :func:`crop`).
 5. Standing critical point: pedestrian depth d_t = fy * 1.7 m / box height (the approximate
    camera of :mod:`.camera`), ego speed v_t from the vehicle action (stopped 0,
    moving_slow 4 m/s, moving_fast 10 m/s; decelerating / accelerating take the nearest

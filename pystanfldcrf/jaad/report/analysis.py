@@ -50,6 +50,49 @@ def age_spread(per_bin: dict[str, dict], min_frames: int = AGE_MIN_FRAMES) -> fl
     return float(max(vals) - min(vals)) if len(vals) >= 2 else None
 
 
+#: the types without a change of motion state, whose accuracy should not depend on age
+FLAT_TYPES: tuple[str, ...] = ("crossing", "standing")
+
+
+def age_spread_interval(scored, starts: dict[str, int], n_boot: int = 2000, seed: int = 0,
+                        level: float = 0.95, min_frames: int = AGE_MIN_FRAMES
+                        ) -> dict[str, tuple[float, float]]:
+    """Percentile interval of :func:`age_spread` per type of :data:`FLAT_TYPES` when the
+    type's sequences are resampled with replacement (``n_boot`` times): how much of a
+    spread the draw of sequences alone can make or hide."""
+    table = aligned_table(scored)
+    if table.empty:
+        return {}
+    age = table["seq"].map(starts).to_numpy() + table["frame"].to_numpy()
+    table = table.assign(bin=np.minimum(age // 10, len(AGE_BINS) - 1))
+    rng = np.random.default_rng(seed)
+    out: dict[str, tuple[float, float]] = {}
+    for typ in FLAT_TYPES:
+        sub = table[table["type"] == typ]
+        if sub.empty:
+            continue
+        seqs = sorted(set(sub["seq"]))
+        pos = {q: i for i, q in enumerate(seqs)}
+        correct = np.zeros((len(seqs), len(AGE_BINS)))
+        frames = np.zeros((len(seqs), len(AGE_BINS)))
+        rows = sub["seq"].map(pos).to_numpy()
+        np.add.at(correct, (rows, sub["bin"].to_numpy()), sub["correct"].to_numpy(float))
+        np.add.at(frames, (rows, sub["bin"].to_numpy()), 1.0)
+        spreads = []
+        for _ in range(n_boot):
+            pick = rng.integers(0, len(seqs), len(seqs))
+            c, n = correct[pick].sum(axis=0), frames[pick].sum(axis=0)
+            ok = n >= min_frames
+            if ok.sum() >= 2:
+                acc = c[ok] / n[ok] * 100.0
+                spreads.append(acc.max() - acc.min())
+        if spreads:
+            tail = (1.0 - level) / 2 * 100.0
+            lo, hi = np.percentile(spreads, [tail, 100.0 - tail])
+            out[typ] = (float(lo), float(hi))
+    return out
+
+
 #: JAAD's ego-velocity labels as the systems see them (after imputation)
 EGO_LABELS: tuple[str, ...] = ("stopped", "moving_slow", "moving_fast", "None")
 

@@ -12,7 +12,7 @@ from ...evaluation.labels import SEQUENCE_TYPES
 from ...evaluation.metrics import WINDOWS, balanced_accuracy, lead_time
 from ...evaluation.results import system_name
 from .. import rules
-from ..features import MOTION_METHOD, MOTION_ORIENTATION
+from ..features import FILTER_FROM, LATERAL_SPEEDS, MOTION_METHOD, MOTION_ORIENTATION
 from ..protocol import (
     JAAD_SEQUENCE_WEIGHTS,
     JAAD_TRANSITION_SIGMA2,
@@ -22,6 +22,7 @@ from ..protocol import (
 from .analysis import (
     AGE_MIN_FRAMES,
     EGO_LABELS,
+    age_spread_interval,
     direction_counts,
     ego_distribution,
     track_age_accuracy,
@@ -70,7 +71,8 @@ def title(prep, protocol: dict, systems: dict, wall_seconds: float) -> list[str]
         "reused with --resume keep the date and command of their run, listed under "
         "'Selected settings and times').", "",
         "Systems are built from JAAD's annotated boxes, ego-vehicle actions and traffic "
-        "annotations only (no video). Feature sets: mtn (27 motion features), mtn+veh "
+        "annotations only (no video). Feature sets: mtn (27 motion features"
+        + (" + 9 lateral speeds" if LATERAL_SPEEDS else "") + "), mtn+veh "
         "(+ ego depth and ego velocity, the paper's final JAAD system), mtn+veh+sta (beyond "
         "the paper: + static traffic context). Systems in this report: "
         + ", ".join(systems) + ".", "",
@@ -202,15 +204,28 @@ def motion_features() -> list[str]:
         "kept in the library) and the library's prior, because those follow the age "
         "of the track rather than the pedestrian: see [diagnostics.md](diagnostics.md).",
         "",
+        *([("Lateral speeds (beyond the paper): every system with mtn also gets the 9 "
+             "|a0| (`mtn_speed_*`, feature group `spd`): a linear potential on the signed "
+             "a0 reads walking left and walking right as opposite evidence, on |a0| both "
+             "read as walking."), ""] if LATERAL_SPEEDS else []),
+        *([("Online from the track's start: every system (FLDCRF and LSTM) filters from "
+             "the track's first sampled frame. The frames before a sequence are its "
+             "history (`CVData.history`): filtered through, neither scored nor trained "
+             "on, so a scored frame gets P(y_t | x_1..t) with x_1 the track's first frame, "
+             "as an online system that has followed the pedestrian since it appeared, not "
+             "a cold start at the sequence's first frame."), ""]
+          if FILTER_FROM == "track" else []),
         f"Training sequences weighted `{JAAD_SEQUENCE_WEIGHTS}` (beyond the paper, FLDCRF "
         "only; the LSTM keeps the paper's unweighted loss): "
-        + ("every group of sequences with the same first and last label (the four "
-           "types) weighs the same in total, each sequence equally within its group, "
-           "so the draw's 40 starting against 20 stopping sequences do not teach the "
-           "filter a drift towards crossing with the track's age"
-           if JAAD_SEQUENCE_WEIGHTS == "patterns" else "see `FLDCRFFamily`")
-        + "; chosen with the transition prior on the inner cross-validation: see "
-        "[training_design.md](training_design.md).",
+        + ({"patterns": "every group of sequences with the same first and last label (the "
+                        "four types) weighs the same in total, each sequence equally within "
+                        "its group",
+            "sequences": "every sequence weighs the same in total (sequence n's frames weigh "
+                         "mean(T) / T_n each), so long crossing segments do not outweigh "
+                         "short standing ones"}.get(JAAD_SEQUENCE_WEIGHTS,
+                                                    "see `FLDCRFFamily`"))
+        + "; chosen with the lateral speeds, the filter start and the transition prior on "
+        "the inner cross-validation: see [training_design.md](training_design.md).",
         ""]
 
 
@@ -287,10 +302,14 @@ def track_age(prep, scored: dict) -> list[str]:
              "the track's first frame), frames in parentheses; a prediction that follows "
              "the pedestrian rather than the age of the track is flat for the types without "
              "a change of motion state (crossing, standing). Spread = max - min over the "
-             f"bins with at least {AGE_MIN_FRAMES} frames.", "", *AGE_HEADER]
+             f"bins with at least {AGE_MIN_FRAMES} frames; its interval: 2.5 and 97.5 "
+             "percentiles of the spread over 2000 draws of the type's sequences with "
+             "replacement (how much the draw of sequences alone moves it).", "",
+             *AGE_HEADER]
     starts = {x.id: int(x.start) for x in prep.sequences}
     for name, sc in scored.items():
-        lines += age_rows(name, track_age_accuracy(sc, starts))
+        lines += age_rows(name, track_age_accuracy(sc, starts),
+                          age_spread_interval(sc, starts))
     return lines + [""]
 
 

@@ -79,18 +79,23 @@ def goal_status(systems: dict, references: dict, name: str = "FLDCRF-mtn+veh") -
     return out
 
 
-def age_rows(name: str, ages: dict[str, dict[str, dict]]) -> list[str]:
-    """Markdown rows (system, type, accuracy (frames) per bin, spread) of one system."""
+def age_rows(name: str, ages: dict[str, dict[str, dict]],
+             intervals: dict[str, tuple[float, float]] | None = None) -> list[str]:
+    """Markdown rows (system, type, accuracy (frames) per bin, spread, its interval over
+    resampled sequences) of one system."""
     rows = []
     for typ, bins in ages.items():
         cells = [f"{bins[b]['accuracy']:.0f} ({bins[b]['n']})" if b in bins else "-"
                  for b in AGE_BINS]
-        rows.append(f"| {name} | {typ} | " + " | ".join(cells) + f" | {pct(age_spread(bins))} |")
+        ci = (intervals or {}).get(typ)
+        rows.append(f"| {name} | {typ} | " + " | ".join(cells) + f" | {pct(age_spread(bins))}"
+                    + (f" | {ci[0]:.1f} .. {ci[1]:.1f} |" if ci else " | |"))
     return rows
 
 
 AGE_HEADER = ["| system | type | " + " | ".join(AGE_BINS) + " | spread (bins >= "
-              f"{AGE_MIN_FRAMES} frames) |", "|" + "---|" * (len(AGE_BINS) + 3)]
+              f"{AGE_MIN_FRAMES} frames) | spread, 95 % interval over resampled sequences |",
+              "|" + "---|" * (len(AGE_BINS) + 4)]
 
 
 def named_rows(prep, scored: dict) -> list[str]:
