@@ -162,9 +162,11 @@ def named_sequences(prep, scored: dict) -> list[str]:
         "### The sequences the paper names", "",
         "The paper's failed cases, by its JAAD 1.0 ids (mapped to JAAD 2.0 tracks in "
         "`../shared/docs/paper-results.md`); history / future = seconds of the "
-        "sequence before / after the event (the track has "
+        "sequence before / after the event (the track has at least "
         f"{rules.MIN_HISTORY / rules.TARGET_FPS:.1f} s more before the sequence's first "
-        "frame, used by the motion window); ours = outer-test accuracy of that "
+        "frame, used by the motion window"
+        + (" and filtered through by the online predictors" if FILTER_FROM == "track"
+           else "") + "); ours = outer-test accuracy of that "
         "sequence in the window (filtered probabilities).", "",
         *named_rows(prep, scored), ""]
 
