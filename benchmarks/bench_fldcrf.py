@@ -16,7 +16,8 @@ frames come in hidden sub-phases), each figure beside its reference in the same 
   optimum?), with held-out accuracy;
 - where a 1/1 fit's wall time goes (data preparation, data file, Stan process);
 - LCCRF (1/1) trained here versus CRFsuite (python-crfsuite, L2 only, same data and
-  the same penalty);
+  the same penalty): the median wall time of 5 alternating pairs of fits (each fit takes
+  well under a second, so a single pair moved the ratio between 1.7 and 4.1 x);
 - numpy filter + smooth of the 15,000 training frames (batched) against the
   per-sequence log-space code and the log Z pass;
 - streaming filter latency per frame for 2/3, against the log-space update.
@@ -131,6 +132,10 @@ def time_log_prob(est: FLDCRF, xs, ys, n_sets: int, rng: np.random.Generator,
         return ((seconds[n_sets] - seconds[1]) / (n_sets - 1),
                 (cpu[n_sets] - cpu[1]) / (n_sets - 1))
     return (seconds[n_sets] - seconds[1]) / (n_sets - 1)
+
+
+#: alternating (LCCRF fit, CRFsuite fit) pairs behind the LCCRF goal's median ratio
+LCCRF_PAIRS = 5
 
 
 def crfsuite_run(xs, ys, xt, yt, c2: float, max_iter: int):
@@ -264,9 +269,10 @@ def jaad_protocol_reason() -> str:
             f"per fit on average under those runs' load (2/3 alone "
             f"{100 * top / max(1e-9, sum(inner)):.0f} % of the "
             f"inner training), i.e. {train / 2 / 60:.1f} min on 2 jobs of the "
-            f"{wall / 60:.1f} min of wall time: the time is the fits themselves; 20 min "
-            "needs fewer or cheaper fits (warm starts, no refit of an identical fit), not "
-            "less overhead.")
+            f"{wall / 60:.1f} min of wall time: the time is the fits themselves"
+            + ("." if wall <= 20 * 60 else "; 20 min needs fewer or cheaper fits (warm "
+               "starts, no refit of an identical fit), not less overhead.")
+            + " The runs' load is in reports/jaad/NOTES.md: per-fit times depend on it.")
 
 
 def jaad_protocol_row() -> str:
@@ -359,6 +365,18 @@ def main(argv: list[str] | None = None) -> int:
     cs_seconds, cs_cpu, cs_iters, cs_acc = crfsuite_run(zs, ys, zt, yt, c2, 2000)
     print(f"CRFsuite: {cs_seconds:.1f} s (CPU {cs_cpu:.1f} s), {cs_iters} iterations, "
           f"Viterbi accuracy {cs_acc:.3f}", flush=True)
+    # both fits take well under a second, so one pair is at the mercy of the moment's
+    # load: the goal's ratio is the median of LCCRF_PAIRS alternating pairs
+    pair_walls = [(lc_row["wall"], cs_seconds)]
+    for _ in range(LCCRF_PAIRS - 1):
+        t0 = time.perf_counter()
+        FLDCRF(n_layers=1, n_states=1, partition="full", sigma2=1.0, algorithm="bfgs",
+               random_state=0).fit(xs, ys)
+        pair_walls.append((time.perf_counter() - t0, crfsuite_run(zs, ys, zt, yt, c2,
+                                                                  2000)[0]))
+    lc_wall = float(np.median([a for a, _ in pair_walls]))
+    cs_wall = float(np.median([b for _, b in pair_walls]))
+    pair_ratios = [a / b for a, b in pair_walls]
 
     # ----------------------------------------------------------- streaming
     lat, lat_exact = streaming(m23, xt)
@@ -371,7 +389,7 @@ def main(argv: list[str] | None = None) -> int:
     cmd = "  .venv/bin/python benchmarks/bench_fldcrf.py" + (" --quick" if args.quick else "")
     ratio_grad = e23["fast_cpu"] / e23["logz_cpu"]
     ratio_fs = fs_cpu / e23["logz_cpu"]
-    ratio_crf = lc_row["wall"] / cs_seconds
+    ratio_crf = lc_wall / cs_wall
     p99 = float(np.percentile(lat, 99))
     goals = [
         ("Stan log density + gradient, 2/3, 15k frames (CPU)",
@@ -383,9 +401,9 @@ def main(argv: list[str] | None = None) -> int:
          f"{fast23['wall']:.1f} s, objective {fast23['objective']:.6f} (relative difference "
          f"{rel_obj:.1e})", "< 20 s, objective within 1e-6",
          fast23["wall"] < 20 and rel_obj <= 1e-6),
-        ("LCCRF 1/1 fit vs CRFsuite, same data (wall)",
-         f"CRFsuite {cs_seconds:.2f} s", f"{lc_row['wall']:.2f} s = {ratio_crf:.1f} x",
-         "<= 2x", ratio_crf <= 2.0),
+        (f"LCCRF 1/1 fit vs CRFsuite, same data (wall, median of {LCCRF_PAIRS} pairs)",
+         f"CRFsuite {cs_wall:.2f} s", f"{lc_wall:.2f} s = {ratio_crf:.1f} x (pairs "
+         f"{min(pair_ratios):.1f} .. {max(pair_ratios):.1f} x)", "<= 2x", ratio_crf <= 2.0),
         ("numpy filter + smooth, 15k frames, 2/3 (CPU)",
          f"per-sequence log space {old_cpu * 1e3:.0f} ms",
          f"{fs_cpu * 1e3:.1f} ms = {ratio_fs:.2f} x the log Z pass", "<= 3x the log Z pass",
