@@ -101,3 +101,15 @@ def test_paper_numbers_match_the_published_tables():
     assert PAPER_NUMBERS["FLDCRF-mtn+veh"]["stand_start"]["0-(-1)"] == 82.50
     assert PAPER_NUMBERS["LSTM-mtn"]["cross_stop"]["0-(-0.5)"] == 83.93
     assert PAPER_NUMBERS["FLDCRF-mtn+veh"]["overall"] == {"1-0": 78.0, "0.5-0": 82.0}
+
+
+def test_accuracy_by_track_age_plot_is_written_whole(tmp_path):
+    from pystanfldcrf.evaluation import plots
+
+    ages = {"A": {"crossing": {"0-9": {"accuracy": 50.0, "n": 5},
+                               "10-19": {"accuracy": 80.0, "n": 40}}},
+            "B": {"standing": {"60+": {"accuracy": 100.0, "n": 31}}}}
+    path = plots.plot_binned_accuracy(ages, analysis.AGE_BINS, tmp_path / "ages.png", "t",
+                                      "age", min_frames=30)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ages.png"]   # no temporary left

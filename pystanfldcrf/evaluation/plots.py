@@ -148,6 +148,36 @@ def plot_sequences(table: pd.DataFrame, path, title: str,
     return _save(fig, path)
 
 
+def plot_binned_accuracy(systems: dict[str, dict[str, dict[str, dict]]], bins: Sequence[str],
+                         path, title: str, xlabel: str, min_frames: int = 0) -> Path:
+    """One panel per type: accuracy (%) per bin of each system, from
+    ``{system: {type: {bin: {"accuracy": pct, "n": frames}}}}``; bins with fewer than
+    ``min_frames`` frames are drawn hollow."""
+    types = [t for t in SEQUENCE_TYPES if any(t in v for v in systems.values())]
+    fig, axes = _axes(max(1, len(types)), title)
+    x = list(range(len(bins)))
+    for ax, typ in zip(axes, types, strict=False):
+        for name, per_type in systems.items():
+            cells = per_type.get(typ, {})
+            ys = [cells[b]["accuracy"] if b in cells else float("nan") for b in bins]
+            (line,) = ax.plot(x, ys, lw=1.4, label=name)
+            small = [i for i, b in enumerate(bins) if b in cells and cells[b]["n"] < min_frames]
+            big = [i for i, b in enumerate(bins) if b in cells and cells[b]["n"] >= min_frames]
+            ax.plot(big, [ys[i] for i in big], "o", color=line.get_color(), ms=4)
+            ax.plot(small, [ys[i] for i in small], "o", mfc="none", color=line.get_color(),
+                    ms=4)
+        ax.set_xticks(x, list(bins))
+        ax.set_ylim(-2, 102)
+        ax.set_title(typ)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("accuracy (%)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in axes[len(types):]:
+        ax.set_visible(False)
+    return _save(fig, path)
+
+
 def plot_runtime(systems: dict[str, tuple[float, float]], path) -> Path:
     """Training seconds per outer fold and inference microseconds per frame, one bar per
     system (log scales): the paper's runtime comparison. systems: {name: (train_s,

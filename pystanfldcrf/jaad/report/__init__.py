@@ -19,7 +19,7 @@ from ...evaluation import plots
 from ...evaluation.metrics import aligned_table
 from ...evaluation.results import write_results
 from ..protocol import PreparedSequences
-from .analysis import reference_entries
+from .analysis import AGE_BINS, AGE_MIN_FRAMES, reference_entries, track_age_accuracy
 from .sections import markdown
 
 
@@ -36,6 +36,13 @@ def write_report(out: str | os.PathLike, prep: PreparedSequences, protocol: dict
     plots.plot_probability(curves, out / "stopping_probability_vs_time.png")
     plots.plot_runtime({n: (e["train_seconds"], e["infer_us_per_frame"])
                         for n, e in systems.items()}, out / "runtime.png")
+    starts = {x.id: int(x.start) for x in prep.sequences}
+    plots.plot_binned_accuracy({n: track_age_accuracy(sc, starts) for n, sc in scored.items()},
+                               AGE_BINS, out / "accuracy_by_track_age.png",
+                               "Outer-test accuracy by track age (hollow: bins under "
+                               f"{AGE_MIN_FRAMES} frames, left out of the spread)",
+                               "track age (sampled frames since the track's first frame)",
+                               AGE_MIN_FRAMES)
     seq_figs = []
     for name, sc in scored.items():
         fname = f"sequences_{name.replace('+', '_')}.png"

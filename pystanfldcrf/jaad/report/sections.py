@@ -307,7 +307,7 @@ def track_age(prep, scored: dict) -> list[str]:
              f"bins with at least {AGE_MIN_FRAMES} frames; its interval: 2.5 and 97.5 "
              "percentiles of the spread over 2000 draws of the type's sequences with "
              "replacement (how much the draw of sequences alone moves it).", "",
-             *AGE_HEADER]
+             "![accuracy by track age](accuracy_by_track_age.png)", "", *AGE_HEADER]
     starts = {x.id: int(x.start) for x in prep.sequences}
     for name, sc in scored.items():
         lines += age_rows(name, track_age_accuracy(sc, starts),
