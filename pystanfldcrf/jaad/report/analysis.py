@@ -17,6 +17,19 @@ AGE_BINS: tuple[str, ...] = ("0-9", "10-19", "20-29", "30-39", "40-49", "50-59",
 AGE_MIN_FRAMES = 30
 
 
+def _age_binned(scored, starts: dict[str, int]):
+    """The aligned frame table of ``scored`` with each frame's track-age bin index
+    (``bin``, into :data:`AGE_BINS`); see :func:`track_age_accuracy`."""
+    table = aligned_table(scored)
+    if table.empty:
+        return table
+    missing = sorted(set(table["seq"]) - set(starts))
+    if missing:
+        raise ValueError(f"starts: no track start for sequences {missing[:3]}")
+    age = table["seq"].map(starts).to_numpy() + table["frame"].to_numpy()
+    return table.assign(bin=np.minimum(age // 10, len(AGE_BINS) - 1))
+
+
 def track_age_accuracy(scored, starts: dict[str, int]) -> dict[str, dict[str, dict]]:
     """Accuracy (%) and frame count per type and 10-frame bin of track age.
 
@@ -24,14 +37,9 @@ def track_age_accuracy(scored, starts: dict[str, int]) -> dict[str, dict[str, di
     track's first frame (``starts``: sequence id -> index of its first frame in the track,
     :attr:`JAADSequence.start`). Returns {type: {bin: {"accuracy": pct, "n": frames}}};
     bins without frames are left out."""
-    table = aligned_table(scored)
+    table = _age_binned(scored, starts)
     if table.empty:
         return {}
-    missing = sorted(set(table["seq"]) - set(starts))
-    if missing:
-        raise ValueError(f"starts: no track start for sequences {missing[:3]}")
-    age = table["seq"].map(starts).to_numpy() + table["frame"].to_numpy()
-    table = table.assign(bin=np.minimum(age // 10, len(AGE_BINS) - 1))
     out: dict[str, dict[str, dict]] = {}
     for typ in SEQUENCE_TYPES:
         sub = table[table["type"] == typ]
@@ -60,11 +68,9 @@ def age_spread_interval(scored, starts: dict[str, int], n_boot: int = 2000, seed
     """Percentile interval of :func:`age_spread` per type of :data:`FLAT_TYPES` when the
     type's sequences are resampled with replacement (``n_boot`` times): how much of a
     spread the draw of sequences alone can make or hide."""
-    table = aligned_table(scored)
+    table = _age_binned(scored, starts)
     if table.empty:
         return {}
-    age = table["seq"].map(starts).to_numpy() + table["frame"].to_numpy()
-    table = table.assign(bin=np.minimum(age // 10, len(AGE_BINS) - 1))
     rng = np.random.default_rng(seed)
     out: dict[str, tuple[float, float]] = {}
     for typ in FLAT_TYPES:
