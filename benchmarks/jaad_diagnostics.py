@@ -77,6 +77,7 @@ from pystanfldcrf.evaluation import (
     NOT_CROSSING,
     SEQUENCE_TYPES,
     WINDOWS,
+    CVData,
     ScoredSequences,
     aligned_table,
     balanced_accuracy,
@@ -161,15 +162,12 @@ def predict_parts(seqs, X, parts, layers, states, jobs, transition: float = 1.0,
                   weighting: str = "frames", history=None) -> list[list[np.ndarray]]:
     """Fit on each (train, test) index pair and predict its test part (each test sequence
     after its ``history`` frames, which are filtered through and dropped, when given)."""
-    def seen(i):  # what the online filter sees of test sequence i
-        return X[i] if history is None else np.vstack([history[i], X[i]])
-
-    def skipped(i):
-        return 0 if history is None else len(history[i])
-
-    tasks = [([X[i] for i in tr], [seqs[i].labels() for i in tr], [seen(i) for i in te],
-              layers, states, transition, weighting, [skipped(i) for i in te])
-             for tr, te in parts]
+    data = CVData(X, [s.labels() for s in seqs], [s.type for s in seqs],
+                  [s.event for s in seqs], [s.video for s in seqs], [s.id for s in seqs],
+                  15.0, history)  # what the online filter sees: CVData.with_history
+    tasks = [([X[i] for i in tr], [data.y[i] for i in tr],
+              [data.with_history(i) for i in te], layers, states, transition, weighting,
+              [data.history_length(i) for i in te]) for tr, te in parts]
     if jobs > 1:
         with ProcessPoolExecutor(jobs) as ex:
             return list(ex.map(_fit_predict, tasks))
