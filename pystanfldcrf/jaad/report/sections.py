@@ -217,8 +217,10 @@ def motion_features() -> list[str]:
              "as an online system that has followed the pedestrian since it appeared, not "
              "a cold start at the sequence's first frame."), ""]
           if FILTER_FROM == "track" else []),
-        f"Training sequences weighted `{JAAD_SEQUENCE_WEIGHTS}` (beyond the paper, FLDCRF "
-        "only; the LSTM keeps the paper's unweighted loss): "
+        f"FLDCRF training sequences weighted `{JAAD_SEQUENCE_WEIGHTS}` (beyond the paper's "
+        "likelihood, in which every frame counts once; the LSTM takes one Adam step per "
+        "sequence on that sequence's mean frame loss, so its updates already weigh every "
+        "sequence the same): "
         + ({"patterns": "every group of sequences with the same first and last label (the "
                         "four types) weighs the same in total, each sequence equally within "
                         "its group",
