@@ -39,9 +39,12 @@ import numpy as np
 from pystanfldcrf import atomic
 from pystanfldcrf.evaluation import records
 from pystanfldcrf.evaluation.metrics import WINDOWS, balanced_accuracy
+from pystanfldcrf.evaluation.plots import plot_binned_accuracy
 from pystanfldcrf.evaluation.results import system_name
 from pystanfldcrf.jaad import protocol
 from pystanfldcrf.jaad.report.analysis import (
+    AGE_BINS,
+    AGE_MIN_FRAMES,
     FLAT_TYPES,
     age_spread,
     age_spread_interval,
@@ -56,6 +59,7 @@ logger = logging.getLogger("jaad_replication")
 SPREAD_GOAL = 20.0
 SYSTEMS = ("mtn", "mtn+veh")
 MAIN = "FLDCRF-mtn+veh"
+PLOT_NAME = "replication_ages.png"
 GROUPS = (("stand_start", "standing & starting"), ("cross_stop", "crossing & stopping"))
 
 
@@ -168,6 +172,7 @@ def report(runs: dict, command: str, committed: Path, quick: bool = False) -> li
              "chosen from them. The committed report (seed 0) stays the issue's measurement.",
              "", "## Track-age spread (FLDCRF-(mtn+veh), outer test; the issue's bound: "
              f"<= {SPREAD_GOAL:g} points)", "",
+             f"![accuracy by track age per run]({PLOT_NAME})", "",
              "| run | sequences (cross/stop/start/stand) | frames | crossing | standing | "
              "standing, 95 % interval over resampled sequences | both within the bound |",
              "|---|---|---|---|---|---|---|"]
@@ -264,6 +269,12 @@ def main(argv: list[str] | None = None) -> int:
                                                            kv[1]["seed"])))
         atomic.write_text(store, json.dumps({"command": command, "runs": ordered}, indent=1))
         lines = report(ordered, command, args.out.parent / "results.json", args.quick)
+        plot_binned_accuracy({k: r["systems"][MAIN]["ages"] for k, r in ordered.items()},
+                             AGE_BINS, args.out.with_name(PLOT_NAME),
+                             f"{MAIN}, outer-test accuracy by track age, one line per run "
+                             f"(hollow: under {AGE_MIN_FRAMES} frames)",
+                             "track age (sampled frames since the track's first frame)",
+                             min_frames=AGE_MIN_FRAMES)
         atomic.write_text(args.out, "\n".join(lines))
     print(f"{len(plan)} runs in {(time.perf_counter() - t0) / 60:.1f} min -> {args.out}")
     return 0
