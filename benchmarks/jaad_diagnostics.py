@@ -300,6 +300,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="feature set of --training (default mtn+veh, the systems' final)")
     ap.add_argument("--drift-only", action="store_true",
                     help="only measurement 1 (no fitting), every type by track age, to --out")
+    ap.add_argument("--context-drift", action="store_true",
+                    help="only the vehicle-context columns by track age (no fitting), paper "
+                         "draw and every eligible sequence, to --out")
     args = ap.parse_args(argv)
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     layers, states = (int(v) for v in args.setting.split("/"))
@@ -315,6 +318,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.drift_only:
         return drift_only(args, seqs, t_start)
+    if args.context_drift:
+        return context_drift(args, seqs, t_start)
     if args.dynamics:
         return dynamics(args, seqs, plan, layers, states)
     if args.training:
@@ -571,6 +576,95 @@ def drift_only(args, seqs, t_start) -> int:
                 lines.append(f"| {name} | {typ} | " + " | ".join(
                     f"{bins[b]:.2f}" if b in bins else "-" for b in ja.AGE_BINS) + " |")
     lines += ["", f"({(time.perf_counter() - t_start) / 60:.1f} min)", ""]
+    write_report(args.out, lines)
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+def context_frames(seqs) -> pd.DataFrame:
+    """Every sequence frame's vehicle-context columns (the systems' ``veh``: ego depth and the
+    ego-velocity one-hot) with its type, training label and track-age bin."""
+    rows = []
+    for s in seqs:
+        tab = jp.track_table(s)
+        veh = tab[EGO_COLUMNS].to_numpy(dtype=float)[s.start:s.stop]
+        age = np.arange(s.start, s.stop)
+        rows.append(pd.DataFrame(veh, columns=EGO_COLUMNS).assign(
+            type=s.type, crossing=np.asarray(s.labels(0)) == CROSSING, age=age,
+            bin=np.minimum(age // 10, len(ja.AGE_BINS) - 1)))
+    return pd.concat(rows, ignore_index=True)
+
+
+def within_bin_gaps(df: pd.DataFrame) -> list[str]:
+    """Per track-age bin: `stopped` share (points) and depth (m) of the crossing frames
+    minus those of the not-crossing frames (what the label adds once the age is known)."""
+    out = []
+    for b, sub in df.groupby("bin"):
+        c, n = sub[sub["crossing"]], sub[~sub["crossing"]]
+        if len(c) and len(n):
+            out.append(f"{ja.AGE_BINS[int(b)]}: "
+                       f"{(c['ego_vel_stopped'].mean() - n['ego_vel_stopped'].mean()) * 100:+.0f}"
+                       f" points / {c['ego_dep'].mean() - n['ego_dep'].mean():+.1f} m")
+    return out
+
+
+def context_rows(df: pd.DataFrame, key: str, values) -> list[str]:
+    """Markdown rows: per ``key`` value, mean ego depth (m) / share of ego "stopped" (%) per
+    track-age bin, and the Spearman correlation of each with the track age."""
+    lines = []
+    for v in values:
+        sub = df[df[key] == v]
+        if sub.empty:
+            continue
+        g = sub.groupby("bin")
+        dep, stop, n = g["ego_dep"].mean(), g["ego_vel_stopped"].mean() * 100.0, g.size()
+        cells = [f"{dep[b]:.1f} / {stop[b]:.0f} ({n[b]})" if b in dep.index else "-"
+                 for b in range(len(ja.AGE_BINS))]
+        rho_d = sub["ego_dep"].rank().corr(sub["age"].rank())
+        rho_s = sub["ego_vel_stopped"].rank().corr(sub["age"].rank())
+        label = {True: "crossing frames", False: "not-crossing frames"}.get(v, v)
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {rho_d:+.2f} | {rho_s:+.2f} |")
+    return lines
+
+
+def context_drift(args, seqs, t_start) -> int:
+    """``--context-drift``: the vehicle-context columns by track age (no fitting)."""
+    prep_all = jp.prepare_sequences(args.jaad, "all", False, 0)
+    header = ["| frames | " + " | ".join(ja.AGE_BINS) + " | rho depth-age | rho stopped-age |",
+              "|" + "---|" * (len(ja.AGE_BINS) + 3)]
+    lines = ["# JAAD vehicle context by track age (no fitting)", "",
+             "Command: `.venv/bin/python benchmarks/jaad_diagnostics.py --context-drift --out "
+             f"{args.out}`. Machine: {machine_description()}.", "",
+             "The systems' vehicle-context columns (`veh`: `ego_dep`, the depth of the "
+             "pedestrian's feet from the calibrated depth lines, m; and JAAD's ego-velocity "
+             "label one-hot) per 10-frame bin of track age (sampled frames since the track's "
+             "first frame), over the frames of the sequences: mean depth (m) / share of frames "
+             "whose ego label is `stopped` (%) (frames in parentheses), and the Spearman "
+             "correlation of each with the track age. The motion features of the systems are "
+             "flat in track age (drift_by_age.md); a context column that moves with the "
+             "track age for every type, and is more often `stopped` on crossing frames, "
+             "makes a filter that reads it answer later frames of every track with "
+             "`crossing` more often.", ""]
+    for title, sq in (("Paper draw (seed 0, the report's sequences)", seqs),
+                      (f"Every eligible sequence ({len(prep_all.sequences)})",
+                       prep_all.sequences)):
+        df = context_frames(sq)
+        lines += [f"## {title}", "", "Per sequence type:", "", *header,
+                  *context_rows(df, "type", SEQUENCE_TYPES), "",
+                  "Per training label (the label the systems learn for the frame):", "",
+                  *header, *context_rows(df, "crossing", (True, False)), ""]
+        early = df[df["bin"] <= 1]
+        late = df[df["bin"] >= len(ja.AGE_BINS) - 1]
+        lines += [f"In track ages 0-19, {early['ego_vel_stopped'].mean() * 100:.0f} % of the "
+                  f"frames have the ego label `stopped` and the mean depth is "
+                  f"{early['ego_dep'].mean():.1f} m; at 60+, "
+                  f"{late['ego_vel_stopped'].mean() * 100:.0f} % and "
+                  f"{late['ego_dep'].mean():.1f} m. `stopped` on crossing / not-crossing "
+                  f"frames: {df.loc[df['crossing'], 'ego_vel_stopped'].mean() * 100:.0f} % / "
+                  f"{df.loc[~df['crossing'], 'ego_vel_stopped'].mean() * 100:.0f} % over all "
+                  "ages; within each age bin, crossing minus not-crossing frames: "
+                  + ", ".join(within_bin_gaps(df)) + ".", ""]
+    lines += [f"({(time.perf_counter() - t_start) / 60:.1f} min)", ""]
     write_report(args.out, lines)
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
