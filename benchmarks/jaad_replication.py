@@ -113,6 +113,7 @@ def run_one(mode: str, seed: int, jobs: int, cache: Path, data, progress,
             logger.info("%s %s: from its record", run_key(mode, seed), name)
             entry, scored, _ = cached
         run["systems"][name] = system_summary(entry, scored, starts)
+    run["context_gain"] = context_gain(run)
     return run
 
 
@@ -211,19 +212,31 @@ def report(runs: dict, command: str, committed: Path, quick: bool = False) -> li
         f"{k} {sum(x >= 0 for g, _ in GROUPS for x in paper_gaps(r['systems'][MAIN], g))}/12"
         for k, r in runs.items()) + ".", "",
               "## Balanced accuracy and the vehicle context", "",
+              "FLDCRF-(mtn+veh) unless named; context gain = FLDCRF-(mtn+veh) - FLDCRF-(mtn), "
+              "points.", "",
               "| run | balanced 2-0 s | balanced 0-(-1) s | lowest over the six windows | "
-              "context gain 2-0 s: stand & start | cross & stop | balanced | selected settings "
-              "(outer folds) |", "|---|---|---|---|---|---|---|---|"]
+              "FLDCRF-(mtn) balanced 2-0 s | context gain 2-0 s: stand & start | cross & stop "
+              "| balanced | selected settings (outer folds) |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for key, r in runs.items():
         s = r["systems"][MAIN]
         g = context_gain(r)
         low = min(v for v in s["balanced"].values() if v is not None)
         lines.append(f"| {key} | {_f(s['balanced']['2-0'])} | {_f(s['balanced']['0-(-1)'])} | "
-                     f"{low:.1f} | {g['stand_start']:+.1f} | {g['cross_stop']:+.1f} | "
+                     f"{low:.1f} | {_f(r['systems']['FLDCRF-mtn']['balanced']['2-0'])} | "
+                     f"{g['stand_start']:+.1f} | {g['cross_stop']:+.1f} | "
                      f"{g['balanced']:+.1f} | {', '.join(s['selected'])} |")
     if paper_runs:
         gains = [context_gain(r)["balanced"] for r in paper_runs]
-        lines += ["", f"- vehicle context, balanced 2-0 s over the paper draws: mean "
+        bal = {r["seed"]: r["systems"][MAIN]["balanced"]["2-0"] for r in paper_runs}
+        other = [v for k, v in bal.items() if k != 0]
+        if 0 in bal and other:
+            lines += ["", f"- seed 0 (the committed report's draw, whose inner CV chose the "
+                          f"design) is above {sum(bal[0] > v for v in other)} of the "
+                          f"{len(other)} other draws on balanced 2-0 s; the others average "
+                          f"{np.mean(other):.1f} %, {sum(v <= 50.0 for v in other)} of them at "
+                          "or below the constant predictors' 50 %."]
+        lines += ["", "- vehicle context, balanced 2-0 s over the paper draws: mean "
                       f"{np.mean(gains):+.1f}, range {min(gains):+.1f} .. {max(gains):+.1f}, "
                       f"positive in {sum(x > 0 for x in gains)} of {len(gains)}."]
     check = committed_check(runs, committed)

@@ -6,6 +6,8 @@
 - :mod:`.analysis`: what the report computes beyond the window tables (accuracy by track
   age, the constant predictors, ego-label and motion-direction shares, compared pairs);
 - :mod:`.tables`: the markdown rows of its tables;
+- :mod:`.replication`: the notice of how this draw compares with other draws of the same
+  design (when ``benchmarks/jaad_replication.py`` has left ``replication.json`` beside it);
 - :mod:`.sections`: the README's sections, one function each, joined by ``markdown``.
 """
 
@@ -20,6 +22,7 @@ from ...evaluation.metrics import aligned_table
 from ...evaluation.results import write_results
 from ..protocol import PreparedSequences
 from .analysis import AGE_BINS, AGE_MIN_FRAMES, reference_entries, track_age_accuracy
+from .replication import load_replication
 from .sections import markdown
 
 
@@ -51,7 +54,8 @@ def write_report(out: str | os.PathLike, prep: PreparedSequences, protocol: dict
         seq_figs.append((name, fname))
     failed = {name: plots.failed_sequences(aligned_table(sc)) for name, sc in scored.items()}
     atomic.write_text(out / "README.md", markdown(prep, protocol, systems, seq_figs, failed,
-                                                  wall_seconds, references, scored))
+                                                  wall_seconds, references, scored,
+                                                  load_replication(out)))
     return out / "README.md"
 
 

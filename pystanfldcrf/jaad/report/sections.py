@@ -28,6 +28,7 @@ from .analysis import (
     track_age_accuracy,
 )
 from .paper import paper_row
+from .replication import replication_section
 from .tables import (
     AGE_HEADER,
     age_rows,
@@ -42,9 +43,13 @@ from .tables import (
 
 
 def markdown(prep: PreparedSequences, protocol: dict, systems: dict, seq_figs: list,
-             failed: dict, wall_seconds: float, references: dict, scored: dict) -> str:
-    """The README.md text: every section below, in order."""
-    lines = (title(prep, protocol, systems, wall_seconds) + sequence_counts(prep)
+             failed: dict, wall_seconds: float, references: dict, scored: dict,
+             replication: dict | None = None) -> str:
+    """The README.md text: every section below, in order (``replication``: the contents of
+    replication.json, see :mod:`.replication`)."""
+    lines = (title(prep, protocol, systems, wall_seconds)
+             + replication_section(replication, int(protocol["seed"]),
+                                   [x.id for x in prep.sequences]) + sequence_counts(prep)
              + sequence_rules() + named_sequences(prep, scored) + ego_labels(prep)
              + motion_features() + protocol_text(protocol)
              + window_groups(systems, references) + overall(systems, references)
@@ -308,7 +313,9 @@ def track_age(prep, scored: dict) -> list[str]:
              "a change of motion state (crossing, standing). Spread = max - min over the "
              f"bins with at least {AGE_MIN_FRAMES} frames; its interval: 2.5 and 97.5 "
              "percentiles of the spread over 2000 draws of the type's sequences with "
-             "replacement (how much the draw of sequences alone moves it).", "",
+             "replacement (how much the draw of sequences alone moves it). The same design "
+             "on other draws of sequences and folds: [replication.md](replication.md); the "
+             "vehicle context by track age: [context_by_age.md](context_by_age.md).", "",
              "![accuracy by track age](accuracy_by_track_age.png)", "", *AGE_HEADER]
     starts = {x.id: int(x.start) for x in prep.sequences}
     for name, sc in scored.items():
