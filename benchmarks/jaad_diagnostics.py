@@ -307,10 +307,10 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     layers, states = (int(v) for v in args.setting.split("/"))
     t_start = time.perf_counter()
-    prep = jp.prepare_sequences(args.jaad, "paper", False, 0)
+    prep = jp.prepare_sequences(args.jaad, "paper", False, jp.DESIGN_SEED)
     seqs = prep.sequences
     starts = {s.id: int(s.start) for s in seqs}
-    plan = nested_folds([s.video for s in seqs], [s.type for s in seqs], 5, 4, 0)
+    plan = nested_folds([s.video for s in seqs], [s.type for s in seqs], 5, 4, jp.DESIGN_SEED)
     inner_parts = [(tr, va) for fold in plan for tr, va in fold.inner]
     outer_parts = [(fold.train, fold.test) for fold in plan]
 

@@ -175,8 +175,9 @@ def report(runs: dict, command: str, committed: Path, quick: bool = False) -> li
              f"<= {SPREAD_GOAL:g} points)", "",
              f"![accuracy by track age per run]({PLOT_NAME})", "",
              "| run | sequences (cross/stop/start/stand) | frames | crossing | standing | "
-             "standing, 95 % interval over resampled sequences | both within the bound |",
-             "|---|---|---|---|---|---|---|"]
+             "standing, 95 % interval over resampled sequences | both within the bound | "
+             "fit minutes (both systems) |",
+             "|---|---|---|---|---|---|---|---|"]
     for key, r in runs.items():
         s = r["systems"][MAIN]
         c = r["counts"]
@@ -186,7 +187,7 @@ def report(runs: dict, command: str, committed: Path, quick: bool = False) -> li
                      f"{c.get('starting', 0)}/{c.get('standing', 0)} | {r['frames']} | "
                      f"{_f(s['spread']['crossing'])} | {_f(s['spread']['standing'])} | "
                      + (f"{iv[0]:.1f} .. {iv[1]:.1f}" if iv else "n/a")
-                     + f" | {'yes' if ok else 'no'} |")
+                     + f" | {'yes' if ok else 'no'} | {r.get('run_minutes', 0.0):.1f} |")
     if paper_runs:
         lines.append("")
         for t in FLAT_TYPES:
@@ -270,14 +271,15 @@ def main(argv: list[str] | None = None) -> int:
     plan = [("paper", s) for s in seeds] + ([("all", 0)] if args.all else [])
     store = args.out.with_suffix(".json")
     runs = json.loads(store.read_text())["runs"] if store.exists() else {}
-    command = "benchmarks/jaad_replication.py " + " ".join(argv if argv is not None
-                                                          else sys.argv[1:])
+    given = argv if argv is not None else sys.argv[1:]
+    command = " ".join([".venv/bin/python benchmarks/jaad_replication.py", *given])
     t0 = time.perf_counter()
     for mode, seed in plan:
-        t = time.perf_counter()
-        runs[run_key(mode, seed)] = run_one(mode, seed, args.jobs, args.records, args.jaad,
-                                            progress, args.quick)
-        runs[run_key(mode, seed)]["run_minutes"] = (time.perf_counter() - t) / 60.0
+        run = run_one(mode, seed, args.jobs, args.records, args.jaad, progress, args.quick)
+        # the systems' own nested-CV wall times (kept in their records, so a rebuild from
+        # the records reports the run that fitted them)
+        run["run_minutes"] = sum(v["wall_seconds"] for v in run["systems"].values()) / 60.0
+        runs[run_key(mode, seed)] = run
         ordered = dict(sorted(runs.items(), key=lambda kv: (kv[1]["mode"] != "paper",
                                                            kv[1]["seed"])))
         atomic.write_text(store, json.dumps({"command": command, "runs": ordered}, indent=1))
@@ -289,7 +291,8 @@ def main(argv: list[str] | None = None) -> int:
                              "track age (sampled frames since the track's first frame)",
                              min_frames=AGE_MIN_FRAMES)
         atomic.write_text(args.out, "\n".join(lines))
-    print(f"{len(plan)} runs in {(time.perf_counter() - t0) / 60:.1f} min -> {args.out}")
+    print(f"{len(plan)} runs in {(time.perf_counter() - t0) / 60:.1f} min (fits: "
+          f"{sum(r['run_minutes'] for r in runs.values()):.1f} min) -> {args.out}")
     return 0
 
 

@@ -40,6 +40,11 @@ def test_notice_states_this_draw_against_the_other_draws_ranges():
     assert "63.0 % here, 46.0 .. 58.0 % on the others (1 at or below" in text
     assert "this draw is above 2 of 2" in text
     assert "+4.5 points here, -4.0 .. +1.5 on the others (positive on 1 of 2)" in text
+    assert "design was chosen" not in text
+    chosen_here = "\n".join(replication_section(_data(), seed=0, design_seed=0))
+    assert "this draw (seed 0) is the one on whose inner cross-validation" in chosen_here
+    assert "design was chosen" not in "\n".join(replication_section(_data(), seed=1,
+                                                                     design_seed=0))
 
 
 def test_notice_is_left_out_for_a_report_of_other_sequences(caplog):

@@ -45,6 +45,9 @@ QUICK_PROTOCOL = {"n_outer": 3, "n_inner": 2, "per_type": 10}
 #: (reports/jaad/training_design.md; with .features.LATERAL_SPEEDS and .FILTER_FROM)
 JAAD_TRANSITION_SIGMA2 = 0.01
 JAAD_SEQUENCE_WEIGHTS = "sequences"
+#: the seed of the draw (sequences and folds) on whose inner cross-validation the design
+#: above was chosen (benchmarks/jaad_diagnostics.py); its outer test is not a fresh draw's
+DESIGN_SEED = 0
 DEFAULT_SYSTEMS = {"fldcrf": ("mtn", "mtn+veh", "mtn+veh+sta"), "lstm": ("mtn", "mtn+veh")}
 
 
@@ -178,8 +181,8 @@ def systems_of(models, feature_sets=None) -> dict[str, tuple[str, ...]]:
                 else DEFAULT_SYSTEMS.get(m, ("mtn", "mtn+veh"))) for m in models}
 
 
-__all__ = ["DEFAULT_SYSTEMS", "FULL_PROTOCOL", "JAAD_SEQUENCE_WEIGHTS", "JAAD_TRANSITION_SIGMA2",
-           "QUICK_PROTOCOL",
+__all__ = ["DEFAULT_SYSTEMS", "DESIGN_SEED", "FULL_PROTOCOL", "JAAD_SEQUENCE_WEIGHTS",
+           "JAAD_TRANSITION_SIGMA2", "QUICK_PROTOCOL",
            "PreparedSequences", "default_family_kwargs", "prepare_sequences",
            "protocol_description", "run_system", "system_fingerprint", "system_result_entry",
            "systems_of"]

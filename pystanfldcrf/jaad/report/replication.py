@@ -48,12 +48,13 @@ def _range(values: list[float], fmt: str = "{:.1f}") -> str:
     return f"{fmt.format(min(values))} .. {fmt.format(max(values))}"
 
 
-def replication_section(data: dict | None, seed: int, ids: list[str] | None = None
-                        ) -> list[str]:
+def replication_section(data: dict | None, seed: int, ids: list[str] | None = None,
+                        design_seed: int | None = None) -> list[str]:
     """The notice (empty without paper-draw runs): this draw's figures against the other
     paper draws' ranges, for the track-age spreads, the balanced accuracy and the vehicle
     context's gain. ``ids``: the report's sequence ids; a replication whose run of this
-    seed holds other sequences is left out (with a warning)."""
+    seed holds other sequences is left out (with a warning). ``design_seed``: the seed of
+    the draw the design was chosen on (said when it is this report's)."""
     if data is None:
         return []
     runs = [r for r in data["runs"].values() if r["mode"] == "paper"]
@@ -103,6 +104,11 @@ def replication_section(data: dict | None, seed: int, ids: list[str] | None = No
         lines.append(f"- vehicle context (FLDCRF-mtn+veh - FLDCRF-mtn), balanced {WINDOW} s: "
                      f"{own_gain:+.1f} points here, {_range(gains, '{:+.1f}')} on the others "
                      f"(positive on {sum(g > 0 for g in gains)} of {len(gains)}).")
+    if design_seed is not None and seed == design_seed:
+        lines.append(f"- this draw (seed {seed}) is the one on whose inner cross-validation "
+                     "the design was chosen ([training_design.md](training_design.md)), so its "
+                     "outer test is not "
+                     "a fresh draw's; the other draws' ranges are the fairer reading.")
     return lines + [""]
 
 

@@ -14,6 +14,7 @@ from ...evaluation.results import system_name
 from .. import rules
 from ..features import FILTER_FROM, LATERAL_SPEEDS, MOTION_METHOD, MOTION_ORIENTATION
 from ..protocol import (
+    DESIGN_SEED,
     JAAD_SEQUENCE_WEIGHTS,
     JAAD_TRANSITION_SIGMA2,
     QUICK_PROTOCOL,
@@ -47,9 +48,9 @@ def markdown(prep: PreparedSequences, protocol: dict, systems: dict, seq_figs: l
              replication: dict | None = None) -> str:
     """The README.md text: every section below, in order (``replication``: the contents of
     replication.json, see :mod:`.replication`)."""
-    lines = (title(prep, protocol, systems, wall_seconds)
-             + replication_section(replication, int(protocol["seed"]),
-                                   [x.id for x in prep.sequences]) + sequence_counts(prep)
+    notice = replication_section(replication, int(protocol["seed"]),
+                                 [x.id for x in prep.sequences], DESIGN_SEED)
+    lines = (title(prep, protocol, systems, wall_seconds) + notice + sequence_counts(prep)
              + sequence_rules() + named_sequences(prep, scored) + ego_labels(prep)
              + motion_features() + protocol_text(protocol)
              + window_groups(systems, references) + overall(systems, references)
