@@ -42,6 +42,7 @@ from pystanfldcrf.evaluation.metrics import WINDOWS, balanced_accuracy
 from pystanfldcrf.evaluation.plots import plot_binned_accuracy
 from pystanfldcrf.evaluation.results import system_name
 from pystanfldcrf.jaad import protocol
+from pystanfldcrf.jaad.protocol import DESIGN_SEED
 from pystanfldcrf.jaad.report.analysis import (
     AGE_BINS,
     AGE_MIN_FRAMES,
@@ -156,8 +157,96 @@ def committed_check(runs: dict, committed: Path) -> list[str]:
     return lines
 
 
-def report(runs: dict, command: str, committed: Path, quick: bool = False) -> list[str]:
+def within_bound(summary: dict) -> bool:
+    """Both flat types' track-age spreads measured and at most :data:`SPREAD_GOAL`."""
+    return all(v is not None and v <= SPREAD_GOAL for v in summary["spread"].values())
+
+
+def spread_section(runs: dict) -> list[str]:
+    """The issue's criterion per run, and over the paper draws."""
     paper_runs = [r for r in runs.values() if r["mode"] == "paper"]
+    lines = ["## Track-age spread (FLDCRF-(mtn+veh), outer test; the issue's bound: "
+             f"<= {SPREAD_GOAL:g} points)", "",
+             f"![accuracy by track age per run]({PLOT_NAME})", "",
+             "| run | sequences (cross/stop/start/stand) | frames | crossing | standing | "
+             "standing, 95 % interval over resampled sequences | both within the bound | "
+             "fit minutes (both systems) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for key, r in runs.items():
+        s = r["systems"][MAIN]
+        c = r["counts"]
+        iv = s["spread_interval"].get("standing")
+        lines.append(f"| {key} | {c.get('crossing', 0)}/{c.get('stopping', 0)}/"
+                     f"{c.get('starting', 0)}/{c.get('standing', 0)} | {r['frames']} | "
+                     f"{_f(s['spread']['crossing'])} | {_f(s['spread']['standing'])} | "
+                     + (f"{iv[0]:.1f} .. {iv[1]:.1f}" if iv else "n/a")
+                     + f" | {'yes' if within_bound(s) else 'no'} | "
+                     f"{r.get('run_minutes', 0.0):.1f} |")
+    if paper_runs:
+        lines.append("")
+        for t in FLAT_TYPES:
+            v = [r["systems"][MAIN]["spread"][t] for r in paper_runs
+                 if r["systems"][MAIN]["spread"][t] is not None]
+            lines.append(f"- {t}, paper draws ({len(v)} seeds): mean {np.mean(v):.1f}, "
+                         f"median {np.median(v):.1f}, range {min(v):.1f} .. {max(v):.1f}; "
+                         f"within {SPREAD_GOAL:g} in {sum(x <= SPREAD_GOAL for x in v)} of "
+                         f"{len(v)}.")
+        both = sum(within_bound(r["systems"][MAIN]) for r in paper_runs)
+        lines.append(f"- both types within the bound: {both} of {len(paper_runs)} paper draws.")
+    return lines + [""]
+
+
+def windows_section(runs: dict) -> list[str]:
+    """FLDCRF-(mtn+veh)'s window accuracies per run, each with ours - paper."""
+    lines = ["## Windows beside the paper (FLDCRF-(mtn+veh), ours - paper, points)", "",
+             "| run | " + " | ".join(f"{lab} {w} s" for _, lab in GROUPS for w in WINDOWS)
+             + " |", "|---|" + "---|" * (2 * len(WINDOWS))]
+    for key, r in runs.items():
+        s = r["systems"][MAIN]
+        lines.append(f"| {key} | " + " | ".join(
+            f"{s['windows'][g][w]:.1f} ({s['windows'][g][w] - (paper_row(MAIN, g) or {})[w]:+.1f})"
+            if s["windows"][g][w] is not None else "n/a"
+            for g, _ in GROUPS for w in WINDOWS) + " |")
+    return lines + ["", "Windows at or above the paper, per run: " + "; ".join(
+        f"{k} {sum(x >= 0 for g, _ in GROUPS for x in paper_gaps(r['systems'][MAIN], g))}/12"
+        for k, r in runs.items()) + ".", ""]
+
+
+def balanced_section(runs: dict) -> list[str]:
+    """Balanced accuracy, the vehicle context's gain and the selected settings per run."""
+    paper_runs = [r for r in runs.values() if r["mode"] == "paper"]
+    lines = ["## Balanced accuracy and the vehicle context", "",
+             "FLDCRF-(mtn+veh) unless named; context gain = FLDCRF-(mtn+veh) - FLDCRF-(mtn), "
+             "points.", "",
+             "| run | balanced 2-0 s | balanced 0-(-1) s | lowest over the six windows | "
+             "FLDCRF-(mtn) balanced 2-0 s | context gain 2-0 s: stand & start | cross & stop "
+             "| balanced | selected settings (outer folds) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for key, r in runs.items():
+        s = r["systems"][MAIN]
+        g = r["context_gain"]
+        low = min(v for v in s["balanced"].values() if v is not None)
+        lines.append(f"| {key} | {_f(s['balanced']['2-0'])} | {_f(s['balanced']['0-(-1)'])} | "
+                     f"{low:.1f} | {_f(r['systems']['FLDCRF-mtn']['balanced']['2-0'])} | "
+                     f"{g['stand_start']:+.1f} | {g['cross_stop']:+.1f} | "
+                     f"{g['balanced']:+.1f} | {', '.join(s['selected'])} |")
+    if paper_runs:
+        gains = [r["context_gain"]["balanced"] for r in paper_runs]
+        bal = {r["seed"]: r["systems"][MAIN]["balanced"]["2-0"] for r in paper_runs}
+        other = [v for k, v in bal.items() if k != DESIGN_SEED]
+        if DESIGN_SEED in bal and other:
+            lines += ["", f"- seed {DESIGN_SEED} (the committed report's draw, whose inner CV "
+                          f"chose the design) is above {sum(bal[DESIGN_SEED] > v for v in other)}"
+                          f" of the {len(other)} other draws on balanced 2-0 s; the others "
+                          f"average {np.mean(other):.1f} %, {sum(v <= 50.0 for v in other)} of "
+                          "them at or below the constant predictors' 50 %."]
+        lines += ["", "- vehicle context, balanced 2-0 s over the paper draws: mean "
+                      f"{np.mean(gains):+.1f}, range {min(gains):+.1f} .. {max(gains):+.1f}, "
+                      f"positive in {sum(x > 0 for x in gains)} of {len(gains)}."]
+    return lines + [""]
+
+
+def report(runs: dict, command: str, committed: Path, quick: bool = False) -> list[str]:
     lines = ["# JAAD: the committed design on other draws and folds", "",
              *(["**Quick smoke run (reduced protocol and sequences): not the report.**", ""]
                if quick else []),
@@ -171,79 +260,11 @@ def report(runs: dict, command: str, committed: Path, quick: bool = False) -> li
              "and the fits) or the sequences (`all`: every eligible one) differ. The seeds "
              "and runs were fixed before any of them ran; every run is listed; nothing was "
              "chosen from them. The committed report (seed 0) stays the issue's measurement.",
-             "", "## Track-age spread (FLDCRF-(mtn+veh), outer test; the issue's bound: "
-             f"<= {SPREAD_GOAL:g} points)", "",
-             f"![accuracy by track age per run]({PLOT_NAME})", "",
-             "| run | sequences (cross/stop/start/stand) | frames | crossing | standing | "
-             "standing, 95 % interval over resampled sequences | both within the bound | "
-             "fit minutes (both systems) |",
-             "|---|---|---|---|---|---|---|---|"]
-    for key, r in runs.items():
-        s = r["systems"][MAIN]
-        c = r["counts"]
-        iv = s["spread_interval"].get("standing")
-        ok = all(v is not None and v <= SPREAD_GOAL for v in s["spread"].values())
-        lines.append(f"| {key} | {c.get('crossing', 0)}/{c.get('stopping', 0)}/"
-                     f"{c.get('starting', 0)}/{c.get('standing', 0)} | {r['frames']} | "
-                     f"{_f(s['spread']['crossing'])} | {_f(s['spread']['standing'])} | "
-                     + (f"{iv[0]:.1f} .. {iv[1]:.1f}" if iv else "n/a")
-                     + f" | {'yes' if ok else 'no'} | {r.get('run_minutes', 0.0):.1f} |")
-    if paper_runs:
-        lines.append("")
-        for t in FLAT_TYPES:
-            v = [r["systems"][MAIN]["spread"][t] for r in paper_runs
-                 if r["systems"][MAIN]["spread"][t] is not None]
-            lines.append(f"- {t}, paper draws ({len(v)} seeds): mean {np.mean(v):.1f}, "
-                         f"median {np.median(v):.1f}, range {min(v):.1f} .. {max(v):.1f}; "
-                         f"within {SPREAD_GOAL:g} in {sum(x <= SPREAD_GOAL for x in v)} of "
-                         f"{len(v)}.")
-        both = sum(all(x is not None and x <= SPREAD_GOAL
-                       for x in r["systems"][MAIN]["spread"].values()) for r in paper_runs)
-        lines.append(f"- both types within the bound: {both} of {len(paper_runs)} paper draws.")
-    lines += ["", "## Windows beside the paper (FLDCRF-(mtn+veh), ours - paper, points)", "",
-              "| run | " + " | ".join(f"{lab} {w} s" for _, lab in GROUPS for w in WINDOWS)
-              + " |", "|---|" + "---|" * (2 * len(WINDOWS))]
-    for key, r in runs.items():
-        s = r["systems"][MAIN]
-        lines.append(f"| {key} | " + " | ".join(
-            f"{s['windows'][g][w]:.1f} ({s['windows'][g][w] - (paper_row(MAIN, g) or {})[w]:+.1f})"
-            if s["windows"][g][w] is not None else "n/a"
-            for g, _ in GROUPS for w in WINDOWS) + " |")
-    lines += ["", "Windows at or above the paper, per run: " + "; ".join(
-        f"{k} {sum(x >= 0 for g, _ in GROUPS for x in paper_gaps(r['systems'][MAIN], g))}/12"
-        for k, r in runs.items()) + ".", "",
-              "## Balanced accuracy and the vehicle context", "",
-              "FLDCRF-(mtn+veh) unless named; context gain = FLDCRF-(mtn+veh) - FLDCRF-(mtn), "
-              "points.", "",
-              "| run | balanced 2-0 s | balanced 0-(-1) s | lowest over the six windows | "
-              "FLDCRF-(mtn) balanced 2-0 s | context gain 2-0 s: stand & start | cross & stop "
-              "| balanced | selected settings (outer folds) |",
-              "|---|---|---|---|---|---|---|---|---|"]
-    for key, r in runs.items():
-        s = r["systems"][MAIN]
-        g = context_gain(r)
-        low = min(v for v in s["balanced"].values() if v is not None)
-        lines.append(f"| {key} | {_f(s['balanced']['2-0'])} | {_f(s['balanced']['0-(-1)'])} | "
-                     f"{low:.1f} | {_f(r['systems']['FLDCRF-mtn']['balanced']['2-0'])} | "
-                     f"{g['stand_start']:+.1f} | {g['cross_stop']:+.1f} | "
-                     f"{g['balanced']:+.1f} | {', '.join(s['selected'])} |")
-    if paper_runs:
-        gains = [context_gain(r)["balanced"] for r in paper_runs]
-        bal = {r["seed"]: r["systems"][MAIN]["balanced"]["2-0"] for r in paper_runs}
-        other = [v for k, v in bal.items() if k != 0]
-        if 0 in bal and other:
-            lines += ["", f"- seed 0 (the committed report's draw, whose inner CV chose the "
-                          f"design) is above {sum(bal[0] > v for v in other)} of the "
-                          f"{len(other)} other draws on balanced 2-0 s; the others average "
-                          f"{np.mean(other):.1f} %, {sum(v <= 50.0 for v in other)} of them at "
-                          "or below the constant predictors' 50 %."]
-        lines += ["", "- vehicle context, balanced 2-0 s over the paper draws: mean "
-                      f"{np.mean(gains):+.1f}, range {min(gains):+.1f} .. {max(gains):+.1f}, "
-                      f"positive in {sum(x > 0 for x in gains)} of {len(gains)}."]
+             "", *spread_section(runs), *windows_section(runs), *balanced_section(runs)]
     check = committed_check(runs, committed)
     if check:
-        lines += ["", "## Seed 0 against the committed report", "", *check]
-    return lines + [""]
+        lines += ["## Seed 0 against the committed report", "", *check, ""]
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
