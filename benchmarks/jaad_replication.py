@@ -46,6 +46,7 @@ from pystanfldcrf.jaad.protocol import DESIGN_SEED
 from pystanfldcrf.jaad.report.analysis import (
     AGE_BINS,
     AGE_MIN_FRAMES,
+    AGE_SPREAD_BOUND,
     FLAT_TYPES,
     age_spread,
     age_spread_interval,
@@ -56,8 +57,6 @@ from pystanfldcrf.machine import machine_description
 
 logger = logging.getLogger("jaad_replication")
 
-#: the issue's bound on the track-age spread (points) of the flat types
-SPREAD_GOAL = 20.0
 SYSTEMS = ("mtn", "mtn+veh")
 MAIN = "FLDCRF-mtn+veh"
 PLOT_NAME = "replication_ages.png"
@@ -158,15 +157,15 @@ def committed_check(runs: dict, committed: Path) -> list[str]:
 
 
 def within_bound(summary: dict) -> bool:
-    """Both flat types' track-age spreads measured and at most :data:`SPREAD_GOAL`."""
-    return all(v is not None and v <= SPREAD_GOAL for v in summary["spread"].values())
+    """Both flat types' track-age spreads measured and at most :data:`AGE_SPREAD_BOUND`."""
+    return all(v is not None and v <= AGE_SPREAD_BOUND for v in summary["spread"].values())
 
 
 def spread_section(runs: dict) -> list[str]:
     """The issue's criterion per run, and over the paper draws."""
     paper_runs = [r for r in runs.values() if r["mode"] == "paper"]
     lines = ["## Track-age spread (FLDCRF-(mtn+veh), outer test; the issue's bound: "
-             f"<= {SPREAD_GOAL:g} points)", "",
+             f"<= {AGE_SPREAD_BOUND:g} points)", "",
              f"![accuracy by track age per run]({PLOT_NAME})", "",
              "| run | sequences (cross/stop/start/stand) | frames | crossing | standing | "
              "standing, 95 % interval over resampled sequences | both within the bound | "
@@ -189,8 +188,8 @@ def spread_section(runs: dict) -> list[str]:
                  if r["systems"][MAIN]["spread"][t] is not None]
             lines.append(f"- {t}, paper draws ({len(v)} seeds): mean {np.mean(v):.1f}, "
                          f"median {np.median(v):.1f}, range {min(v):.1f} .. {max(v):.1f}; "
-                         f"within {SPREAD_GOAL:g} in {sum(x <= SPREAD_GOAL for x in v)} of "
-                         f"{len(v)}.")
+                         f"within {AGE_SPREAD_BOUND:g} in "
+                         f"{sum(x <= AGE_SPREAD_BOUND for x in v)} of {len(v)}.")
         both = sum(within_bound(r["systems"][MAIN]) for r in paper_runs)
         lines.append(f"- both types within the bound: {both} of {len(paper_runs)} paper draws.")
     return lines + [""]

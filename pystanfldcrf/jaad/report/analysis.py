@@ -60,6 +60,8 @@ def age_spread(per_bin: dict[str, dict], min_frames: int = AGE_MIN_FRAMES) -> fl
 
 #: the types without a change of motion state, whose accuracy should not depend on age
 FLAT_TYPES: tuple[str, ...] = ("crossing", "standing")
+#: issue 13's bound on their age spread (points)
+AGE_SPREAD_BOUND = 20.0
 
 
 def age_spread_interval(scored, starts: dict[str, int], n_boot: int = 2000, seed: int = 0,

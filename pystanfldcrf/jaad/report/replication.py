@@ -15,13 +15,14 @@ import logging
 import os
 from pathlib import Path
 
+from .analysis import AGE_SPREAD_BOUND, FLAT_TYPES
+
 logger = logging.getLogger(__name__)
 
 REPLICATION_FILE = "replication.json"
-#: the system and window the notice summarises, and the issue's bound on the age spread
+#: the system and window the notice summarises
 SYSTEM = "FLDCRF-mtn+veh"
 WINDOW = "2-0"
-SPREAD_BOUND = 20.0
 
 
 def load_replication(out: str | os.PathLike) -> dict | None:
@@ -80,15 +81,15 @@ def replication_section(data: dict | None, seed: int, ids: list[str] | None = No
              f"[replication.md](replication.md), `{data.get('command', '')}`). {SYSTEM}, "
              f"outer test, this report's draw (seed {seed}) against the range of the others:",
              ""]
-    for t in ("crossing", "standing"):
+    for t in FLAT_TYPES:
         vals = [v for v in (spread(r, t) for r in others) if v is not None]
         if vals and own_s["spread"].get(t) is not None:
             lines.append(f"- track-age spread, {t}: {own_s['spread'][t]:.1f} here, "
-                         f"{_range(vals)} on the others (within {SPREAD_BOUND:g} on "
-                         f"{sum(v <= SPREAD_BOUND for v in vals)} of {len(vals)}).")
-    both = sum(all(spread(r, t) is not None and spread(r, t) <= SPREAD_BOUND
-                   for t in ("crossing", "standing")) for r in runs)
-    lines.append(f"- both spreads within {SPREAD_BOUND:g}: {both} of {len(runs)} draws "
+                         f"{_range(vals)} on the others (within {AGE_SPREAD_BOUND:g} on "
+                         f"{sum(v <= AGE_SPREAD_BOUND for v in vals)} of {len(vals)}).")
+    both = sum(all(spread(r, t) is not None and spread(r, t) <= AGE_SPREAD_BOUND
+                   for t in FLAT_TYPES) for r in runs)
+    lines.append(f"- both spreads within {AGE_SPREAD_BOUND:g}: {both} of {len(runs)} draws "
                  "(this one included).")
     vals = [bal(r) for r in others if bal(r) is not None]
     if vals and bal(own[0]) is not None:
