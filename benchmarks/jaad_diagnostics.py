@@ -285,12 +285,20 @@ def _f(v) -> str:
     return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.1f}"
 
 
+#: the report each single-measurement mode writes without --out
+MODE_REPORTS = {"training": "training_design.md", "dynamics": "dynamics.md",
+                "drift_only": "drift_by_age.md", "context_drift": "context_by_age.md"}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
     ap.add_argument("--setting", default="1/1", help="FLDCRF layers/states (default 1/1)")
     ap.add_argument("--jobs", type=int, default=1, help="parallel fits (default 1)")
-    ap.add_argument("--out", type=Path, default=Path("reports/jaad/diagnostics.md"))
+    ap.add_argument("--out", type=Path, default=None,
+                    help="report file (default: reports/jaad/ + diagnostics.md, or the mode's "
+                         "own: training_design.md, dynamics.md, drift_by_age.md, "
+                         "context_by_age.md)")
     ap.add_argument("--dynamics", action="store_true",
                     help="only the FLDCRF dynamics check (one fit, no fold scoring), to --out")
     ap.add_argument("--training", action="store_true",
@@ -304,6 +312,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="only the vehicle-context columns by track age (no fitting), paper "
                          "draw and every eligible sequence, to --out")
     args = ap.parse_args(argv)
+    if args.out is None:   # each mode its own report, so none overwrites diagnostics.md
+        mode = next((m for m in MODE_REPORTS if getattr(args, m)), None)
+        args.out = Path("reports/jaad") / MODE_REPORTS.get(mode, "diagnostics.md")
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     layers, states = (int(v) for v in args.setting.split("/"))
     t_start = time.perf_counter()
