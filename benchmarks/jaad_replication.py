@@ -1,7 +1,7 @@
 """How much of the JAAD report is the draw: the committed design rerun on other seeds.
 
 Run:  .venv/bin/python benchmarks/jaad_replication.py [--seeds 0,1,2,3,4,5] [--all]
-          [--jobs 2] [--out reports/jaad/replication.md]
+          [--static] [--jobs 2] [--out reports/jaad/replication.md]
 
 The committed report (``pystanfldcrf reproduce jaad``, seed 0) is one draw of the paper's
 120 sequences (the five sequences the paper names always in it, the rest drawn by the
@@ -18,6 +18,11 @@ Fixed before any of these runs: the seeds (0-5; seed 0 recomputes the committed 
 two systems, a check that a rerun gives the same numbers), the systems, the all-sequences
 run, and that every run is reported. No setting, feature or sequence is chosen from it;
 the committed report stays the issue's measurement.
+
+``--static`` adds the report's third FLDCRF system, FLDCRF-(mtn+veh+sta) (beyond the
+paper), on the paper draws; it was added after the two systems above had been run and seen,
+so that every FLDCRF system of the report is replicated, and is reported in a section of
+its own.
 
 Each system's record (outer-test predictions) is kept under ``--records`` (default
 ``.cache/jaad_replication``, not committed), so an interrupted run resumes where it
@@ -58,7 +63,10 @@ from pystanfldcrf.machine import machine_description
 logger = logging.getLogger("jaad_replication")
 
 SYSTEMS = ("mtn", "mtn+veh")
+#: with --static, on the paper draws: the report's third FLDCRF system (beyond the paper)
+STATIC = "mtn+veh+sta"
 MAIN = "FLDCRF-mtn+veh"
+STATIC_NAME = "FLDCRF-mtn+veh+sta"
 PLOT_NAME = "replication_ages.png"
 GROUPS = (("stand_start", "standing & starting"), ("cross_stop", "crossing & stopping"))
 
@@ -87,16 +95,16 @@ def system_summary(entry: dict, scored, starts: dict[str, int]) -> dict:
 
 
 def run_one(mode: str, seed: int, jobs: int, cache: Path, data, progress,
-            quick: bool = False) -> dict:
-    """Both systems of one (draw, seed): fitted, or taken from their records in ``cache``.
-    ``quick``: the reduced protocol of ``reproduce jaad --quick`` (a smoke run)."""
+            quick: bool = False, systems: tuple[str, ...] = SYSTEMS) -> dict:
+    """The systems (feature sets) of one (draw, seed): fitted, or taken from their records
+    in ``cache``. ``quick``: the reduced protocol of ``reproduce jaad --quick``."""
     prep = protocol.prepare_sequences(data, mode=mode, seed=seed, quick=quick)
     out = cache / (run_key(mode, seed) + ("-quick" if quick else ""))
     starts = {s.id: int(s.start) for s in prep.sequences}
     run = {"mode": mode, "seed": seed, "counts": prep.counts,
            "frames": int(sum(s.n_frames for s in prep.sequences)),
            "ids": sorted(s.id for s in prep.sequences), "systems": {}}
-    for fs in SYSTEMS:
+    for fs in systems:
         name = system_name("fldcrf", fs)
         key = protocol.system_fingerprint(prep, "fldcrf", fs, seed)
         cached = records.load_record(out, name, key)
@@ -169,7 +177,7 @@ def spread_section(runs: dict) -> list[str]:
              f"![accuracy by track age per run]({PLOT_NAME})", "",
              "| run | sequences (cross/stop/start/stand) | frames | crossing | standing | "
              "standing, 95 % interval over resampled sequences | both within the bound | "
-             "fit minutes (both systems) |",
+             "fit minutes (its systems) |",
              "|---|---|---|---|---|---|---|---|"]
     for key, r in runs.items():
         s = r["systems"][MAIN]
@@ -245,6 +253,40 @@ def balanced_section(runs: dict) -> list[str]:
     return lines + [""]
 
 
+def static_section(runs: dict) -> list[str]:
+    """FLDCRF-(mtn+veh+sta) per run that has it: the criterion, the balanced accuracy and
+    the static context's gain over FLDCRF-(mtn+veh)."""
+    have = {k: r for k, r in runs.items() if STATIC_NAME in r["systems"]}
+    if not have:
+        return []
+    lines = ["## Static traffic context (FLDCRF-(mtn+veh+sta), beyond the paper)", "",
+             "Added to the replication after the runs above had been seen (`--static`), so "
+             "that every FLDCRF system of the report is replicated; nothing chosen from it.",
+             "", "| run | crossing spread | standing spread | both within the bound | "
+             "balanced 2-0 s | gain over FLDCRF-(mtn+veh), balanced 2-0 s |",
+             "|---|---|---|---|---|---|"]
+    gains, within = [], 0
+    for key, r in have.items():
+        s, m = r["systems"][STATIC_NAME], r["systems"][MAIN]
+        gain = (None if s["balanced"]["2-0"] is None or m["balanced"]["2-0"] is None
+                else s["balanced"]["2-0"] - m["balanced"]["2-0"])
+        if gain is not None:
+            gains.append(gain)
+        within += within_bound(s)
+        lines.append(f"| {key} | {_f(s['spread']['crossing'])} | {_f(s['spread']['standing'])} "
+                     f"| {'yes' if within_bound(s) else 'no'} | {_f(s['balanced']['2-0'])} | "
+                     + ("n/a" if gain is None else f"{gain:+.1f}") + " |")
+    lines += ["", f"- both spreads within {AGE_SPREAD_BOUND:g}: {within} of {len(have)} runs; "
+                  "static context's balanced gain " + (
+                      f"{_range(gains)} (positive on {sum(g > 0 for g in gains)} of "
+                      f"{len(gains)})." if gains else "n/a.")]
+    return lines + [""]
+
+
+def _range(values: list[float]) -> str:
+    return f"{min(values):+.1f} .. {max(values):+.1f}"
+
+
 def report(runs: dict, command: str, committed: Path, quick: bool = False) -> list[str]:
     lines = ["# JAAD: the committed design on other draws and folds", "",
              *(["**Quick smoke run (reduced protocol and sequences): not the report.**", ""]
@@ -259,7 +301,8 @@ def report(runs: dict, command: str, committed: Path, quick: bool = False) -> li
              "and the fits) or the sequences (`all`: every eligible one) differ. The seeds "
              "and runs were fixed before any of them ran; every run is listed; nothing was "
              "chosen from them. The committed report (seed 0) stays the issue's measurement.",
-             "", *spread_section(runs), *windows_section(runs), *balanced_section(runs)]
+             "", *spread_section(runs), *windows_section(runs), *balanced_section(runs),
+             *static_section(runs)]
     check = committed_check(runs, committed)
     if check:
         lines += ["## Seed 0 against the committed report", "", *check, ""]
@@ -274,6 +317,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="parallel fits (default 1)")
     ap.add_argument("--records", type=Path, default=Path(".cache/jaad_replication"))
     ap.add_argument("--out", type=Path, default=Path("reports/jaad/replication.md"))
+    ap.add_argument("--static", action="store_true",
+                    help="also FLDCRF-(mtn+veh+sta) on the paper draws (beyond the paper)")
     ap.add_argument("--quick", action="store_true",
                     help="reduced protocol and sequences (a smoke run; not the report)")
     args = ap.parse_args(argv)
@@ -295,7 +340,9 @@ def main(argv: list[str] | None = None) -> int:
     command = " ".join([".venv/bin/python benchmarks/jaad_replication.py", *given])
     t0 = time.perf_counter()
     for mode, seed in plan:
-        run = run_one(mode, seed, args.jobs, args.records, args.jaad, progress, args.quick)
+        systems = SYSTEMS + ((STATIC,) if args.static and mode == "paper" else ())
+        run = run_one(mode, seed, args.jobs, args.records, args.jaad, progress, args.quick,
+                      systems)
         # the systems' own nested-CV wall times (kept in their records, so a rebuild from
         # the records reports the run that fitted them)
         run["run_minutes"] = sum(v["wall_seconds"] for v in run["systems"].values()) / 60.0
