@@ -55,6 +55,7 @@ from pystanfldcrf.jaad.report.analysis import (
     FLAT_TYPES,
     age_spread,
     age_spread_interval,
+    spreads_within_bound,
     track_age_accuracy,
 )
 from pystanfldcrf.jaad.report.paper import paper_row
@@ -164,11 +165,6 @@ def committed_check(runs: dict, committed: Path) -> list[str]:
     return lines
 
 
-def within_bound(summary: dict) -> bool:
-    """Both flat types' track-age spreads measured and at most :data:`AGE_SPREAD_BOUND`."""
-    return all(v is not None and v <= AGE_SPREAD_BOUND for v in summary["spread"].values())
-
-
 def spread_section(runs: dict) -> list[str]:
     """The issue's criterion per run, and over the paper draws."""
     paper_runs = [r for r in runs.values() if r["mode"] == "paper"]
@@ -187,7 +183,7 @@ def spread_section(runs: dict) -> list[str]:
                      f"{c.get('starting', 0)}/{c.get('standing', 0)} | {r['frames']} | "
                      f"{_f(s['spread']['crossing'])} | {_f(s['spread']['standing'])} | "
                      + (f"{iv[0]:.1f} .. {iv[1]:.1f}" if iv else "n/a")
-                     + f" | {'yes' if within_bound(s) else 'no'} | "
+                     + f" | {'yes' if spreads_within_bound(s['spread']) else 'no'} | "
                      f"{r.get('run_minutes', 0.0):.1f} |")
     if paper_runs:
         lines.append("")
@@ -198,7 +194,7 @@ def spread_section(runs: dict) -> list[str]:
                          f"median {np.median(v):.1f}, range {min(v):.1f} .. {max(v):.1f}; "
                          f"within {AGE_SPREAD_BOUND:g} in "
                          f"{sum(x <= AGE_SPREAD_BOUND for x in v)} of {len(v)}.")
-        both = sum(within_bound(r["systems"][MAIN]) for r in paper_runs)
+        both = sum(spreads_within_bound(r["systems"][MAIN]["spread"]) for r in paper_runs)
         lines.append(f"- both types within the bound: {both} of {len(paper_runs)} paper draws.")
     return lines + [""]
 
@@ -272,9 +268,10 @@ def static_section(runs: dict) -> list[str]:
                 else s["balanced"]["2-0"] - m["balanced"]["2-0"])
         if gain is not None:
             gains.append(gain)
-        within += within_bound(s)
+        ok = spreads_within_bound(s["spread"])
+        within += ok
         lines.append(f"| {key} | {_f(s['spread']['crossing'])} | {_f(s['spread']['standing'])} "
-                     f"| {'yes' if within_bound(s) else 'no'} | {_f(s['balanced']['2-0'])} | "
+                     f"| {'yes' if ok else 'no'} | {_f(s['balanced']['2-0'])} | "
                      + ("n/a" if gain is None else f"{gain:+.1f}") + " |")
     lines += ["", f"- both spreads within {AGE_SPREAD_BOUND:g}: {within} of {len(have)} runs; "
                   "static context's balanced gain " + (

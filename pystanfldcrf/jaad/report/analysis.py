@@ -64,6 +64,12 @@ FLAT_TYPES: tuple[str, ...] = ("crossing", "standing")
 AGE_SPREAD_BOUND = 20.0
 
 
+def spreads_within_bound(spread: dict[str, float | None]) -> bool:
+    """Every type of :data:`FLAT_TYPES` has a measured age spread of at most
+    :data:`AGE_SPREAD_BOUND` (``spread``: type -> spread, as :func:`age_spread` gives)."""
+    return all(spread.get(t) is not None and spread[t] <= AGE_SPREAD_BOUND for t in FLAT_TYPES)
+
+
 def age_spread_interval(scored, starts: dict[str, int], n_boot: int = 2000, seed: int = 0,
                         level: float = 0.95, min_frames: int = AGE_MIN_FRAMES
                         ) -> dict[str, tuple[float, float]]:

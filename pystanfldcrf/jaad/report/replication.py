@@ -15,7 +15,7 @@ import logging
 import os
 from pathlib import Path
 
-from .analysis import AGE_SPREAD_BOUND, FLAT_TYPES
+from .analysis import AGE_SPREAD_BOUND, FLAT_TYPES, spreads_within_bound
 
 logger = logging.getLogger(__name__)
 
@@ -87,8 +87,7 @@ def replication_section(data: dict | None, seed: int, ids: list[str] | None = No
             lines.append(f"- track-age spread, {t}: {own_s['spread'][t]:.1f} here, "
                          f"{_range(vals)} on the others (within {AGE_SPREAD_BOUND:g} on "
                          f"{sum(v <= AGE_SPREAD_BOUND for v in vals)} of {len(vals)}).")
-    both = sum(all(spread(r, t) is not None and spread(r, t) <= AGE_SPREAD_BOUND
-                   for t in FLAT_TYPES) for r in runs)
+    both = sum(spreads_within_bound(r["systems"][SYSTEM]["spread"]) for r in runs)
     lines.append(f"- both spreads within {AGE_SPREAD_BOUND:g}: {both} of {len(runs)} draws "
                  "(this one included).")
     vals = [bal(r) for r in others if bal(r) is not None]
