@@ -90,7 +90,13 @@ from pystanfldcrf.evaluation.families import training_weights
 from pystanfldcrf.features import EGO_COLUMNS, MOTION_COLUMNS, SPEED_COLUMNS, track_features
 from pystanfldcrf.jaad import protocol as jp
 from pystanfldcrf.jaad.camera import approximate_camera
-from pystanfldcrf.jaad.features import LATERAL_SPEEDS, MOTION_METHOD, MOTION_ORIENTATION
+from pystanfldcrf.jaad.features import (
+    LATERAL_SPEEDS,
+    MOTION_METHOD,
+    MOTION_ORIENTATION,
+    system_columns,
+    track_table,
+)
 from pystanfldcrf.jaad.protocol import JAAD_SEQUENCE_WEIGHTS, JAAD_TRANSITION_SIGMA2
 from pystanfldcrf.jaad.report import analysis as ja
 from pystanfldcrf.jaad.report import tables as jt
@@ -152,6 +158,7 @@ def _fit(x_train, y_train, layers, states, transition, weighting="frames") -> FL
 
 
 def _fit_predict(args):
+    logging.getLogger("cmdstanpy").setLevel(logging.WARNING)  # one INFO line per fit
     x_train, y_train, x_test, layers, states, transition, weighting, skip = args
     model = _fit(x_train, y_train, layers, states, transition, weighting)
     return [np.asarray(p)[k:] for p, k in
@@ -287,7 +294,8 @@ def _f(v) -> str:
 
 #: the report each single-measurement mode writes without --out
 MODE_REPORTS = {"training": "training_design.md", "dynamics": "dynamics.md",
-                "drift_only": "drift_by_age.md", "context_drift": "context_by_age.md"}
+                "drift_only": "drift_by_age.md", "context_drift": "context_by_age.md",
+                "context": "context_design.md"}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -311,6 +319,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--context-drift", action="store_true",
                     help="only the vehicle-context columns by track age (no fitting), paper "
                          "draw and every eligible sequence, to --out")
+    ap.add_argument("--context", action="store_true",
+                    help="only the vehicle-context selection (ego-label encoding x depth, "
+                         "inner CV), to --out")
     args = ap.parse_args(argv)
     if args.out is None:   # each mode its own report, so none overwrites diagnostics.md
         mode = next((m for m in MODE_REPORTS if getattr(args, m)), None)
@@ -335,6 +346,8 @@ def main(argv: list[str] | None = None) -> int:
         return dynamics(args, seqs, plan, layers, states)
     if args.training:
         return training_design(args, seqs, plan, layers, states, starts, t_start)
+    if args.context:
+        return context_design(args, seqs, plan, layers, states, starts, t_start)
     shared = shared_motion_stats(load_jaad(args.jaad), seqs)
     drift, inner, outer = {}, {}, {}
     features = {}
@@ -606,6 +619,32 @@ def context_frames(seqs) -> pd.DataFrame:
     return pd.concat(rows, ignore_index=True)
 
 
+def action_rows(seqs) -> list[str]:
+    """Markdown rows: per track-age bin, the shares (%) of JAAD's five ego actions as
+    annotated, and of frames whose ``velocity`` label (nearest speed-labelled frame of the
+    clip) differs from the ``previous`` one (last speed label at or before the frame): the
+    frames whose context reads a later frame's label."""
+    from pystanfldcrf.features import EGO_ACTIONS
+
+    rows = []
+    for s in seqs:
+        for t in range(s.start, s.stop):
+            rows.append({"bin": min(t // 10, len(ja.AGE_BINS) - 1),
+                         "action": s.track_ego_actions[t],
+                         "later": s.track_ego[t] != s.track_ego_previous[t]})
+    df = pd.DataFrame(rows)
+    lines = ["| frames | " + " | ".join(ja.AGE_BINS) + " | all |",
+             "|" + "---|" * (len(ja.AGE_BINS) + 2)]
+    groups = [(b, df[df["bin"] == b]) for b in range(len(ja.AGE_BINS))] + [("all", df)]
+    for a in EGO_ACTIONS:
+        lines.append(f"| `{a}` | " + " | ".join(
+            f"{(g['action'] == a).mean() * 100:.0f}" if len(g) else "-" for _, g in groups)
+            + " |")
+    lines.append("| `velocity` label read from a later frame | " + " | ".join(
+        f"{g['later'].mean() * 100:.0f}" if len(g) else "-" for _, g in groups) + " |")
+    return lines
+
+
 def within_bin_gaps(df: pd.DataFrame) -> list[str]:
     """Per track-age bin: `stopped` share (points) and depth (m) of the crossing frames
     minus those of the not-crossing frames (what the label adds once the age is known)."""
@@ -663,7 +702,11 @@ def context_drift(args, seqs, t_start) -> int:
         lines += [f"## {title}", "", "Per sequence type:", "", *header,
                   *context_rows(df, "type", SEQUENCE_TYPES), "",
                   "Per training label (the label the systems learn for the frame):", "",
-                  *header, *context_rows(df, "crossing", (True, False)), ""]
+                  *header, *context_rows(df, "crossing", (True, False)), "",
+                  "JAAD's ego actions as annotated (% of the frames per track-age bin), and "
+                  "the frames whose `velocity` one-hot (the present encoding until round 4, "
+                  "context_design.md) takes its label from a later frame of the clip:", "",
+                  *action_rows(sq), ""]
         early = df[df["bin"] <= 1]
         late = df[df["bin"] >= len(ja.AGE_BINS) - 1]
         lines += [f"In track ages 0-19, {early['ego_vel_stopped'].mean() * 100:.0f} % of the "
@@ -797,6 +840,104 @@ def reading(drift, inner, outer, chosen, refs) -> list[str]:
         "on starting in 2-0 s: with pred_ahead = 1.33 s the frames from 2 s to 1.33 s before "
         "the event carry the other class.",
     ]
+
+
+
+
+#: --context: the ego-label encodings and whether ego_dep is kept; "velocity" is measured
+#: for reference but not eligible (its imputation reads later frames' labels)
+CONTEXT_ENCODINGS = ("velocity", "actions", "previous")
+CONTEXT_ONLINE = ("actions", "previous")
+CONTEXT_DEPTH = (True, False)
+
+
+def context_columns(tab: pd.DataFrame, depth: bool) -> list[str]:
+    """The mtn+veh columns of a table (the systems' motion columns), without ego_dep when
+    not ``depth``."""
+    cols = system_columns("mtn+veh", tab.columns)
+    return cols if depth else [c for c in cols if c != "ego_dep"]
+
+
+def _context_text(key) -> str:
+    encoding, depth = key
+    return f"{encoding} | {'ego_dep' if depth else 'none'}"
+
+
+def context_design(args, seqs, plan, layers, states, starts, t_start) -> int:
+    """``--context``: the ego-label encoding x ego depth on the inner CV, the rest of the
+    design as the systems' (round 4; module doc of context_design.md)."""
+    inner_parts = [(tr, va) for fold in plan for tr, va in fold.inner]
+    results = {}
+    for encoding in CONTEXT_ENCODINGS:
+        tables = {s.id: track_table(s, ego_encoding=encoding) for s in seqs}
+        for depth in CONTEXT_DEPTH:
+            key = (encoding, depth)
+            X, H = [], []
+            for s in seqs:
+                x = tables[s.id][context_columns(tables[s.id], depth)].to_numpy(float)
+                X.append(x[s.start:s.stop])
+                H.append(x[:s.start])
+            t0 = time.perf_counter()
+            preds = predict_parts(seqs, X, inner_parts, layers, states, args.jobs,
+                                  JAAD_TRANSITION_SIGMA2, JAAD_SEQUENCE_WEIGHTS,
+                                  H if jp.FILTER_FROM == "track" else None)
+            results[key] = inner_summary(seqs, plan, preds, starts)
+            print(f"{_context_text(key)}: inner balanced {results[key]['balanced']:.1f}, "
+                  f"spread {results[key]['spread']} ({time.perf_counter() - t0:.0f} s)",
+                  file=sys.stderr)
+    online = {k: r for k, r in results.items() if k[0] in CONTEXT_ONLINE}
+    chosen = choose_training(online)
+    wall = time.perf_counter() - t_start
+    lines = ["# JAAD: the vehicle-context columns (inner-CV selection, round 4)", "",
+             f"Command: `.venv/bin/python benchmarks/jaad_diagnostics.py --context --setting "
+             f"{args.setting} --jobs {args.jobs} --out {args.out}` ({wall / 60:.1f} min). "
+             f"Machine: {machine_description()}.", "",
+             "Why this round: JAAD's vehicle annotation gives most frames of the tracks an "
+             "acceleration label (`decelerating`, `accelerating`), and the `velocity` "
+             "encoding (the three speeds of the paper's ego velocity) imputes those from "
+             "the clip's nearest speed-labelled frame - often a later one, so the context "
+             "of frame t reads where the car will be, and moves with the track's age "
+             "(context_by_age.md). Two online-valid encodings: `actions` one-hots JAAD's "
+             "five actions as annotated; `previous` keeps the three speeds, imputed from the "
+             "clip's last speed label at or before the frame (it was added after the "
+             "`velocity` and `actions` rows had been seen, inner CV only, said as it "
+             "happened). Variants: encoding x with / without `ego_dep`; the "
+             f"rest is the systems' design (motion {MOTION_METHOD}/{MOTION_ORIENTATION}"
+             f"{' + lateral speeds' if LATERAL_SPEEDS else ''}, filter from the "
+             f"{jp.FILTER_FROM}, sequence weights {JAAD_SEQUENCE_WEIGHTS}, transition prior "
+             f"{JAAD_TRANSITION_SIGMA2:g}). Rule, fixed before the run: the training-design "
+             f"rule (training_design.md: at least {TRAINING_FLOOR:g} % mean inner balanced "
+             "accuracy, then the smallest larger-of-the-two age spreads, crossing and "
+             f"standing, variants within {TRAINING_TIE:g} point tied, the tie to the higher "
+             "balanced accuracy) over the online-valid variants only; the `velocity` rows "
+             "are the present design, for reference, and cannot be chosen.", "",
+             f"FLDCRF {layers}/{states}, mtn+veh, the paper draw (seed {jp.DESIGN_SEED}) and "
+             "folds of `pystanfldcrf reproduce jaad`; balanced accuracy and spreads as in "
+             "training_design.md (inner validation parts of the 5 outer training parts; "
+             "outer test parts not used).", "",
+             "| ego labels | depth | " + " | ".join(WINDOWS)
+             + " | mean | age spread crossing | age spread standing |",
+             "|" + "---|" * (len(WINDOWS) + 5)]
+    for key, r in results.items():
+        mark = " **(chosen)**" if key == chosen else (
+            " (reference, not eligible)" if key[0] not in CONTEXT_ONLINE else "")
+        lines.append(f"| {_context_text(key)}{mark} | " + " | ".join(
+            f"{r['balanced_windows'][w]:.1f}" for w in WINDOWS) + f" | {r['balanced']:.1f} | "
+            f"{r['spread']['crossing']:.1f} | {r['spread']['standing']:.1f} |")
+    lines += ["", "Inner-validation accuracy (%) per 10-frame bin of track age (mean over the "
+              "outer training parts; all bins):", "",
+              "| ego labels | depth | type | " + " | ".join(ja.AGE_BINS) + " |",
+              "|" + "---|" * (len(ja.AGE_BINS) + 3)]
+    for key, r in results.items():
+        for typ, bins in r["ages"].items():
+            lines.append(f"| {_context_text(key)} | {typ} | " + " | ".join(
+                f"{bins[b]:.0f}" if b in bins else "-" for b in ja.AGE_BINS) + " |")
+    lines += ["", f"Chosen: **{_context_text(chosen).replace(' | ', ', ')}** (larger spread "
+              f"{max(results[chosen]['spread'].values()):.1f}, balanced "
+              f"{results[chosen]['balanced']:.1f} %).", ""]
+    write_report(args.out, lines)
+    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
+    return 0
 
 
 if __name__ == "__main__":

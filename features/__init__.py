@@ -9,9 +9,13 @@ builds the per-frame table; ``FEATURE_SETS`` / ``feature_columns`` name the syst
 
 from .camera import Camera
 from .context import (
+    EGO_ACTION_COLUMNS,
+    EGO_ACTIONS,
     EGO_COLUMNS,
+    EGO_ENCODINGS,
     STATIC_COLUMNS,
     VEHICLE_COLUMNS,
+    ego_actions_one_hot,
     ego_context,
     impute_ego_velocity,
     static_context,
@@ -39,7 +43,10 @@ __all__ = [
     "Camera",
     "DepthLines",
     "ProjectiveDepthLines",
+    "EGO_ACTION_COLUMNS",
+    "EGO_ACTIONS",
     "EGO_COLUMNS",
+    "EGO_ENCODINGS",
     "FEATURE_GROUPS",
     "FEATURE_SETS",
     "MOTION_COLUMNS",
@@ -52,6 +59,7 @@ __all__ = [
     "box_points",
     "dense_flow",
     "depth_from_height",
+    "ego_actions_one_hot",
     "ego_context",
     "feature_columns",
     "flow_speed",

@@ -38,6 +38,15 @@ VEHICLE_COLUMNS: list[str] = ["ncl", "ncr", "nclf", "ncrf"]
 APPROACHING_COLUMNS: list[str] = ["ncl_app", "ncr_app", "nclf_app", "ncrf_app", "tal", "tar"]
 EGO_VELOCITIES = ("stopped", "moving_slow", "moving_fast")
 EGO_COLUMNS: list[str] = ["ego_dep"] + [f"ego_vel_{v}" for v in EGO_VELOCITIES]
+#: JAAD's five ego-vehicle actions; the "actions" encoding one-hots them as annotated, with
+#: no imputation, so frame t's context reads frame t's label only (online-valid)
+EGO_ACTIONS = ("stopped", "moving_slow", "moving_fast", "decelerating", "accelerating")
+EGO_ACTION_COLUMNS: list[str] = ["ego_dep"] + [f"ego_act_{a}" for a in EGO_ACTIONS]
+#: how ego_context encodes the labels: "velocity" (the three speeds, acceleration frames
+#: imputed from the nearest speed-labelled frame, earlier or later), "previous" (the three
+#: speeds, imputed from the last speed-labelled frame at or before: online-valid) or
+#: "actions" (the five actions, online-valid)
+EGO_ENCODINGS = ("velocity", "previous", "actions")
 STATIC_COLUMNS: list[str] = ["ped_crossing", "ped_sign", "stop_sign",
                              "tl_red", "tl_yellow", "tl_green"]
 
@@ -100,9 +109,13 @@ def _ego_label(value, frame: int) -> str | None:
                      f"{EGO_VELOCITIES + ('decelerating', 'accelerating')})")
 
 
-def impute_ego_velocity(ego_labels) -> list[str | None]:
+def impute_ego_velocity(ego_labels, direction: str = "nearest") -> list[str | None]:
     """Per-frame velocity labels with acceleration / unlabelled frames imputed from the
-    nearest labelled frame (earlier on ties); all None if no frame has a velocity."""
+    nearest labelled frame (earlier on ties; it may be a later frame), or with
+    ``direction="previous"`` from the last labelled frame at or before it (online-valid;
+    None before the first); all None if no frame has a velocity."""
+    if direction not in ("nearest", "previous"):
+        raise ValueError(f"direction must be 'nearest' or 'previous', got {direction!r}")
     labels = [_ego_label(v, i) for i, v in enumerate(ego_labels)]
     known = np.flatnonzero([lab is not None for lab in labels])
     if len(known) == 0:
@@ -112,6 +125,9 @@ def impute_ego_velocity(ego_labels) -> list[str | None]:
     for t, lab in enumerate(labels):
         if lab is None:
             j = int(np.searchsorted(known, t))
+            if direction == "previous":
+                out.append(labels[known[j - 1]] if j > 0 else None)
+                continue
             cands = [known[k] for k in (j - 1, j) if 0 <= k < len(known)]
             best = min(cands, key=lambda c: (abs(c - t), c))
             lab = labels[best]
@@ -119,17 +135,58 @@ def impute_ego_velocity(ego_labels) -> list[str | None]:
     return out
 
 
-def ego_context(ego_labels, ped_depths) -> tuple[np.ndarray, np.ndarray]:
-    """JAAD-style context: (ego_dep (T,), ego_vel (T, 3) one-hot over stopped, moving_slow,
-    moving_fast)."""
+def _ego_action(value, frame: int) -> str | None:
+    """The JAAD action of one frame (codes or names), None for an unlabelled frame."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return None
+    if isinstance(value, float | np.floating) and float(value).is_integer():
+        value = int(value)
+    if isinstance(value, int | np.integer):
+        if int(value) not in _EGO_CODES:
+            raise ValueError(f"ego_labels: unknown code {value} in frame {frame} (expected "
+                             f"{_EGO_CODES})")
+        return _EGO_CODES[int(value)]
+    label = str(value).strip().lower()
+    if label in EGO_ACTIONS:
+        return label
+    if label in _NO_VELOCITY:
+        return None
+    raise ValueError(f"ego_labels: unknown label {value!r} in frame {frame} (expected one of "
+                     f"{EGO_ACTIONS})")
+
+
+def ego_actions_one_hot(ego_labels) -> np.ndarray:
+    """(T, 5) one-hot of the annotated actions in the order of EGO_ACTIONS; unlabelled
+    frames are all zero. Nothing is imputed, so row t depends on label t only."""
+    labels = [_ego_action(v, i) for i, v in enumerate(ego_labels)]
+    out = np.zeros((len(labels), len(EGO_ACTIONS)))
+    for t, lab in enumerate(labels):
+        if lab is not None:
+            out[t, EGO_ACTIONS.index(lab)] = 1.0
+    return out
+
+
+def ego_context(ego_labels, ped_depths, encoding: str = "velocity"
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """JAAD-style context: (ego_dep (T,), one-hot (T, K)). ``encoding`` "velocity" (the
+    default): K = 3 over stopped, moving_slow, moving_fast, acceleration and unlabelled
+    frames imputed from the nearest labelled frame (:func:`impute_ego_velocity`; that frame
+    may be a later one); "previous": the same from the last labelled frame at or before
+    (all zero before the first); "actions": K = 5 over EGO_ACTIONS as annotated
+    (:func:`ego_actions_one_hot`)."""
+    if encoding not in EGO_ENCODINGS:
+        raise ValueError(f"ego_encoding must be one of {EGO_ENCODINGS}, got {encoding!r}")
     labels = list(ego_labels)
     dep = np.asarray(ped_depths, dtype=float).reshape(-1)
     if len(labels) != len(dep):
         raise ValueError(f"ego_context: {len(labels)} ego labels but {len(dep)} depths")
     if len(labels) == 0:
         raise ValueError("ego_context: empty track")
+    if encoding == "actions":
+        return dep, ego_actions_one_hot(labels)
     vel = np.zeros((len(labels), 3))
-    for t, lab in enumerate(impute_ego_velocity(labels)):
+    direction = "previous" if encoding == "previous" else "nearest"
+    for t, lab in enumerate(impute_ego_velocity(labels, direction)):
         if lab is not None:
             vel[t, EGO_VELOCITIES.index(lab)] = 1.0
     return dep, vel

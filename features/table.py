@@ -12,6 +12,7 @@ from ._validate import as_boxes, as_observed
 from .camera import Camera
 from .context import (
     APPROACHING_COLUMNS,
+    EGO_ACTION_COLUMNS,
     EGO_COLUMNS,
     STATIC_COLUMNS,
     VEHICLE_COLUMNS,
@@ -28,7 +29,8 @@ from .tracks import interpolate_gaps, smooth_track
 logger = logging.getLogger(__name__)
 
 #: Column groups. "veh" is the paper's vehicle-interaction context, which is NTU-style
-#: (ncl, ncr, nclf, ncrf) or JAAD-style (ego_dep, ego_vel_*) depending on the data;
+#: (ncl, ncr, nclf, ncrf) or JAAD-style (ego_dep, ego_vel_* or ego_act_*) depending on the
+#: data;
 #: "ntu" and "ego" name one style explicitly.
 FEATURE_GROUPS: dict[str, list[str]] = {
     "mtn": MOTION_COLUMNS,
@@ -37,7 +39,7 @@ FEATURE_GROUPS: dict[str, list[str]] = {
     "spa": SPATIAL_COLUMNS,
     "ntu": VEHICLE_COLUMNS,
     "ego": EGO_COLUMNS,
-    "veh": VEHICLE_COLUMNS + EGO_COLUMNS,
+    "veh": VEHICLE_COLUMNS + EGO_COLUMNS + EGO_ACTION_COLUMNS[1:],
     "sta": STATIC_COLUMNS,
     # beyond the paper: approaching vehicles and their time to arrival (simulated NTU set)
     "vta": APPROACHING_COLUMNS,
@@ -60,7 +62,8 @@ def feature_columns(name: str, columns) -> list[str]:
     """The columns of feature set ``name`` (groups joined by "+", e.g. "mtn+spa+veh") that a
     table with ``columns`` provides. Group "veh" resolves to the NTU-style columns, the
     JAAD-style ones, or both, whichever the table has; any other group must be complete.
-    Raises ValueError naming what is missing."""
+    A JAAD-style table has ego_dep with either the ego_vel_* or the ego_act_* one-hot
+    (``track_features(ego_encoding=...)``). Raises ValueError naming what is missing."""
     have = set(columns)
     out: list[str] = []
     for group in name.split("+"):
@@ -68,11 +71,14 @@ def feature_columns(name: str, columns) -> list[str]:
             raise ValueError(f"feature set {name!r}: unknown group {group!r} "
                              f"(known: {sorted(FEATURE_GROUPS)})")
         if group == "veh":
-            styles = [cols for cols in (VEHICLE_COLUMNS, EGO_COLUMNS) if set(cols) <= have]
+            ego = next((cols for cols in (EGO_COLUMNS, EGO_ACTION_COLUMNS)
+                        if set(cols) <= have), None)  # one JAAD style: ego_dep once
+            styles = [cols for cols in (VEHICLE_COLUMNS, ego)
+                      if cols is not None and set(cols) <= have]
             if not styles:
                 raise ValueError(f"feature set {name!r}: the table has no vehicle context (needs "
-                                 f"{VEHICLE_COLUMNS} from vehicles, or {EGO_COLUMNS} from "
-                                 "ego_labels)")
+                                 f"{VEHICLE_COLUMNS} from vehicles, or {EGO_COLUMNS} / "
+                                 f"{EGO_ACTION_COLUMNS} from ego_labels)")
             out += [c for cols in styles for c in cols]
         else:
             missing = [c for c in FEATURE_GROUPS[group] if c not in have]
@@ -123,6 +129,7 @@ def track_features(
     depth_lines: DepthLines | None = None,
     ped_depths=None,
     ego_labels: Sequence | None = None,
+    ego_encoding: str = "velocity",
     traffic=None,
     frame_ids=None,
     tau: int = 10,
@@ -161,7 +168,11 @@ def track_features(
       Depths from ``depth_lines`` (box bottom centres), else from box heights with
       ``person_height`` / ``vehicle_height`` and the camera.
     * "veh", JAAD style: ``ego_labels`` (one ego-vehicle action label per frame) ->
-      ``ego_dep, ego_vel_stopped, ego_vel_moving_slow, ego_vel_moving_fast``; the
+      ``ego_dep, ego_vel_stopped, ego_vel_moving_slow, ego_vel_moving_fast`` with
+      ``ego_encoding="velocity"`` (acceleration frames imputed from the nearest speed label,
+      which may be a later frame) or ``"previous"`` (from the last speed label at or before
+      the frame: online-valid), or ``ego_dep, ego_act_<action>`` for the five JAAD actions
+      as annotated with ``ego_encoding="actions"`` (online-valid); the
       pedestrian's depth is ``ped_depths`` if given, else from ``depth_lines``, else from the
       box height.
     * "sta": ``traffic`` (mapping / DataFrame of per-frame ``ped_crossing, ped_sign,
@@ -224,9 +235,11 @@ def track_features(
                                   depth_on_error))
 
     if ego_labels is not None:
-        dep, vel = ego_context(_per_frame(ego_labels, n, "ego_labels"), ped_depth())
-        table[EGO_COLUMNS[0]] = dep
-        table.update(zip(EGO_COLUMNS[1:], vel.T, strict=True))
+        dep, hot = ego_context(_per_frame(ego_labels, n, "ego_labels"), ped_depth(),
+                               ego_encoding)
+        cols = EGO_ACTION_COLUMNS if ego_encoding == "actions" else EGO_COLUMNS
+        table[cols[0]] = dep
+        table.update(zip(cols[1:], hot.T, strict=True))
 
     if traffic is not None:
         sta = static_context(traffic, n)

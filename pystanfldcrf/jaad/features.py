@@ -16,7 +16,11 @@ so the motion window has history at the sequence start:
   training_design.md);
 - ``veh``: JAAD-style ego context: ego_dep = pedestrian depth from the box height
   (1.7 m tall, the camera above) and the ego velocity label one-hot (stopped /
-  moving_slow / moving_fast, acceleration labels imputed from the nearest frame);
+  moving_slow / moving_fast); JAAD labels most frames decelerating / accelerating, and
+  :data:`EGO_ENCODING` says how those get a speed: "previous" (the systems' default: the
+  clip's last speed label at or before the frame, so frame t's context reads frames <= t),
+  "velocity" (the nearest one, which may be a later frame: the design before
+  reports/jaad/context_design.md) or "actions" (the five actions one-hot, none imputed);
 - ``sta`` (beyond the paper): ped_crossing, ped_sign, stop_sign, traffic light one-hot.
 
 History (:data:`FILTER_FROM` = "track"): the online predictors filter from the track's
@@ -47,14 +51,34 @@ LATERAL_SPEEDS = True
 FILTER_FROM = "track"
 FILTER_STARTS = ("track", "sequence")
 JAAD_SYSTEMS: tuple[str, ...] = ("mtn", "mtn+veh", "mtn+veh+sta")
+#: the ego labels of the ``veh`` columns: "velocity" (the three speeds, JAAD's acceleration
+#: frames imputed from the nearest speed-labelled frame of the clip, which may be a later
+#: one), "previous" (the three speeds, imputed from the clip's last speed label at or before
+#: the frame: online-valid) or "actions" (JAAD's five actions as annotated, online-valid;
+#: see ``pystanfldcrf.features.ego_context``). "previous" was chosen on the inner CV among
+#: the online-valid ones (reports/jaad/context_design.md); "velocity" was the design before
+EGO_ENCODING = "previous"
+EGO_ENCODINGS = ("velocity", "previous", "actions")
 
 
 def track_table(seq: JAADSequence, method: str | None = None,
-                orientation: str | None = None) -> pd.DataFrame:
+                orientation: str | None = None, ego_encoding: str | None = None
+                ) -> pd.DataFrame:
     """All feature columns (mtn, ego, sta) of the sequence's whole sampled track; motion
     features by ``method`` / ``orientation`` (default :data:`MOTION_METHOD`,
-    :data:`MOTION_ORIENTATION`)."""
+    :data:`MOTION_ORIENTATION`), ego labels by ``ego_encoding`` (default
+    :data:`EGO_ENCODING`)."""
     from pystanfldcrf.features import track_features
+
+    encoding = EGO_ENCODING if ego_encoding is None else ego_encoding
+    if encoding not in EGO_ENCODINGS:
+        raise ValueError(f"ego_encoding must be one of {EGO_ENCODINGS}, got {encoding!r}")
+    field = {"velocity": "track_ego", "previous": "track_ego_previous",
+             "actions": "track_ego_actions"}[encoding]
+    if getattr(seq, field) is None:
+        raise ValueError(f"sequence {seq.id}: ego_encoding {encoding!r} needs {field} "
+                         "(from JAAD's vehicle annotation)")
+    ego = list(getattr(seq, field))
 
     traffic = None
     if {"ped_crossing", "ped_sign", "stop_sign", "traffic_light"} <= set(seq.track_traffic):
@@ -65,7 +89,7 @@ def track_table(seq: JAADSequence, method: str | None = None,
                    "traffic_light": tr["traffic_light"].fillna("n/a").tolist()}
     return track_features(seq.track_boxes, seq.track_observed,
                           camera=approximate_camera(*seq.image_size),
-                          ego_labels=list(seq.track_ego), traffic=traffic,
+                          ego_labels=ego, ego_encoding=encoding, traffic=traffic,
                           frame_ids=seq.track_frames,
                           method=MOTION_METHOD if method is None else method,
                           orientation=MOTION_ORIENTATION if orientation is None

@@ -25,6 +25,7 @@ from ..machine import machine_description
 from . import rules
 from .camera import HFOV_DEG
 from .features import (
+    EGO_ENCODING,
     FILTER_FROM,
     LATERAL_SPEEDS,
     MOTION_METHOD,
@@ -128,6 +129,8 @@ def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, se
                  ranges=[[int(s.start), int(s.stop), int(s.event)] for s in prep.sequences])
     if selection != "mt":  # (records of mt runs keep their fingerprint)
         proto["selection"] = selection
+    if "veh" in feature_set.split("+"):  # (records without veh keep their fingerprint)
+        proto["ego_encoding"] = EGO_ENCODING
     return fingerprint(version=__version__, sequence_ids=[s.id for s in prep.sequences],
                        protocol=proto, model=model, feature_set=feature_set,
                        feature_columns=cols)
@@ -154,6 +157,7 @@ def protocol_description(prep: PreparedSequences, models, systems, seed: int, jo
         "motion_features": {"method": MOTION_METHOD, "orientation": MOTION_ORIENTATION,
                             "lateral_speeds": LATERAL_SPEEDS},
         "filter_from": FILTER_FROM,
+        "ego_encoding": EGO_ENCODING,
         "fldcrf_family": default_family_kwargs("fldcrf"),
         "frames": sum(s.n_frames for s in prep.sequences),
         "rules": {"min_run_s": rules.MIN_RUN_S, "min_history": rules.MIN_HISTORY,

@@ -189,19 +189,22 @@ def ego_speed(actions) -> np.ndarray:
     return known[nearest]
 
 
-def clip_ego_velocity(vehicle: pd.DataFrame) -> pd.Series:
+def clip_ego_velocity(vehicle: pd.DataFrame, direction: str = "nearest") -> pd.Series:
     """Ego velocity label per native frame of one clip (index: frame): JAAD's
     decelerating / accelerating frames take the nearest frame of the *clip* labelled
     stopped / moving_slow / moving_fast (earlier on ties; the features library's rule,
     applied over the whole clip rather than the track, since many tracks see only
-    acceleration labels); None if the clip has no such frame (1 of 346 clips)."""
+    acceleration labels); None if the clip has no such frame (1 of 346 clips). With
+    ``direction="previous"``, the last such frame at or before it (online-valid; None before
+    the clip's first)."""
     from pystanfldcrf.features import impute_ego_velocity
 
     v = vehicle.sort_values("frame")
     known = v["action"].isin(list(EGO_SPEED_MPS))
     if not known.any():
         return pd.Series([None] * len(v), index=v["frame"].to_numpy(), dtype=object)
-    return pd.Series(impute_ego_velocity(v["action"].tolist()), index=v["frame"].to_numpy(),
+    return pd.Series(impute_ego_velocity(v["action"].tolist(), direction),
+                     index=v["frame"].to_numpy(),
                      dtype=object)
 
 
@@ -245,6 +248,12 @@ class JAADSequence:
     image_size: tuple[int, int]      # (width, height)
     native_fps: float
     info: dict = field(default_factory=dict)
+    #: JAAD's own ego-vehicle action per sampled frame (stopped, moving_slow, moving_fast,
+    #: decelerating, accelerating; None where the clip has no label), not imputed
+    track_ego_actions: list | None = None
+    #: ego velocity label per sampled frame, imputed from the clip's last speed-labelled
+    #: frame at or before it (online-valid; None before the clip's first)
+    track_ego_previous: list | None = None
 
     @property
     def n_frames(self) -> int:
@@ -294,6 +303,8 @@ def build_sequences(ann: JAADAnnotations, camera_fy=None) -> tuple[list[JAADSequ
                  if {"video", "track", "motion_direction"} <= set(ann.attributes.columns)
                  else {})
     veh = {v: clip_ego_velocity(g) for v, g in ann.vehicle.groupby("video")}
+    actions = {v: g.set_index("frame")["action"] for v, g in ann.vehicle.groupby("video")}
+    previous = {v: clip_ego_velocity(g, "previous") for v, g in ann.vehicle.groupby("video")}
     traf = {v: g.set_index("frame") for v, g in ann.traffic.groupby("video")}
     beh = ann.boxes[ann.boxes["label"] == "pedestrian"]
     counts = {"candidates": dict.fromkeys(SEQUENCE_TYPES, 0),
@@ -318,6 +329,10 @@ def build_sequences(ann: JAADAnnotations, camera_fy=None) -> tuple[list[JAADSequ
             seg = np.flatnonzero((idx >= cand.seg_start) & (idx < cand.seg_stop))
             ego_all = veh.get(video)
             ego = [ego_all.get(int(f)) if ego_all is not None else None for f in keep]
+            act_all = actions.get(video)
+            acts = [act_all.get(int(f)) if act_all is not None else None for f in keep]
+            prev_all = previous.get(video)
+            prev = [prev_all.get(int(f)) if prev_all is not None else None for f in keep]
             if cand.type == "standing":
                 boxes = tt[["x1", "y1", "x2", "y2"]].to_numpy()[idx]
                 height = boxes[:, 3] - boxes[:, 1]
@@ -345,7 +360,8 @@ def build_sequences(ann: JAADAnnotations, camera_fy=None) -> tuple[list[JAADSequ
                 track_observed=tt["observed"].to_numpy(dtype=bool)[idx], track_ego=ego,
                 track_traffic=traffic, image_size=(int(vinfo["width"]), int(vinfo["height"])),
                 native_fps=fps, info={"event_native_frame": int(keep[ev_s]),
-                                      "motion_direction": direction.get((video, track))}))
+                                      "motion_direction": direction.get((video, track))},
+                track_ego_actions=acts, track_ego_previous=prev))
     return out, counts
 
 
