@@ -4,9 +4,16 @@ import numpy as np
 import pytest
 
 from pystanfldcrf.features import (
+    EGO_ACTION_COLUMNS,
+    EGO_ACTIONS,
+    EGO_COLUMNS,
+    EGO_ENCODINGS,
+    ego_actions_one_hot,
     ego_context,
+    feature_columns,
     impute_ego_velocity,
     static_context,
+    track_features,
     vehicle_context,
 )
 
@@ -73,3 +80,59 @@ def test_static_context_encoding():
         static_context({**traffic, "traffic_light": ["red", "blue", "red"]})
     with pytest.raises(ValueError, match="expected 4"):
         static_context(traffic, 4)
+
+
+def test_previous_imputation_reads_only_earlier_frames():
+    labels = ["decelerating", "moving_fast", "decelerating", "decelerating", "decelerating",
+              "stopped", "accelerating", "moving_slow"]
+    prev = impute_ego_velocity(labels, "previous")
+    # frame 0 has no earlier speed label; 2-4 keep moving_fast although 4 is nearer stopped
+    assert prev == [None, "moving_fast", "moving_fast", "moving_fast", "moving_fast",
+                    "stopped", "stopped", "moving_slow"]
+    assert impute_ego_velocity(labels)[4] == "stopped"  # the nearest rule reads frame 5
+    # online-valid: no prefix's labels change when later frames are relabelled
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        seq = list(rng.choice(["stopped", "moving_slow", "moving_fast", "decelerating",
+                               "accelerating"], 12))
+        for k in range(1, 12):
+            assert impute_ego_velocity(seq[:k], "previous") == \
+                impute_ego_velocity(seq, "previous")[:k]
+    with pytest.raises(ValueError, match="direction"):
+        impute_ego_velocity(labels, "later")
+
+
+def test_ego_context_encodings():
+    labels = ["decelerating", "moving_fast", "decelerating", "stopped", 4, None]
+    dep, prev = ego_context(labels, np.arange(6.0), "previous")
+    np.testing.assert_array_equal(dep, np.arange(6.0))
+    assert prev.shape == (6, 3)
+    assert not prev[0].any()                                   # nothing before frame 0
+    np.testing.assert_array_equal(prev[1:].argmax(axis=1), [2, 2, 0, 0, 0])
+    _, act = ego_context(labels, np.arange(6.0), "actions")
+    assert act.shape == (6, len(EGO_ACTIONS))
+    expected = ["decelerating", "moving_fast", "decelerating", "stopped", "accelerating"]
+    np.testing.assert_array_equal(act[:5].argmax(axis=1),
+                                  [EGO_ACTIONS.index(a) for a in expected])
+    assert not act[5].any()                                    # unlabelled: all zero
+    np.testing.assert_array_equal(ego_actions_one_hot(labels), act)
+    with pytest.raises(ValueError, match="ego_encoding must be one of"):
+        ego_context(labels, np.arange(6.0), "speeds")
+    with pytest.raises(ValueError, match="unknown label 'reversing' in frame 1"):
+        ego_actions_one_hot(["stopped", "reversing"])
+
+
+def test_track_features_ego_encodings_and_veh_columns():
+    boxes = np.column_stack([np.linspace(100, 160, 30), np.full(30, 300.0),
+                             np.linspace(140, 200, 30), np.full(30, 420.0)])
+    ego = ["moving_fast"] + ["decelerating"] * 28 + ["stopped"]
+    tabs = {enc: track_features(boxes, image_size=(1920, 1080), ego_labels=ego,
+                                ego_encoding=enc) for enc in EGO_ENCODINGS}
+    assert set(EGO_ACTION_COLUMNS) <= set(tabs["actions"].columns)
+    assert not {c for c in EGO_ACTION_COLUMNS[1:]} & set(tabs["velocity"].columns)
+    assert feature_columns("veh", tabs["actions"].columns) == EGO_ACTION_COLUMNS
+    assert feature_columns("veh", tabs["previous"].columns) == EGO_COLUMNS
+    # the decelerating frames nearer the final stop read it under "velocity" only
+    assert tabs["velocity"]["ego_vel_stopped"].iloc[20] == 1.0
+    assert tabs["previous"]["ego_vel_stopped"].iloc[:29].sum() == 0.0
+    assert tabs["actions"]["ego_act_decelerating"].iloc[1:29].eq(1.0).all()

@@ -161,3 +161,46 @@ def test_clip_level_ego_velocity():
                                                "stopped", "stopped", "stopped"]
     none = pd.DataFrame({"frame": range(3), "action": ["accelerating"] * 3})
     assert R.clip_ego_velocity(none).tolist() == [None, None, None]
+
+
+def test_online_ego_encodings_do_not_read_later_vehicle_labels(tmp_path):
+    """Relabelling the ego vehicle after native frame 99 leaves the veh columns of the
+    frames up to 99 unchanged under "previous" and "actions", not under "velocity"."""
+    from pystanfldcrf.features import EGO_ACTION_COLUMNS, EGO_COLUMNS
+    from pystanfldcrf.jaad.features import track_table
+
+    early = ["moving_fast"] * 20 + ["decelerating"] * 80
+    tables = {}
+    for name, late in (("stops", ["decelerating"] * 20 + ["stopped"] * 30),
+                       ("speeds_up", ["moving_fast"] * 50)):
+        root = tmp_path / name
+        xml, _ = typed_track("crossing", "0_1_1b", 150, np.random.default_rng(5))
+        write_video(root, "video_0001", 150, [xml], [{"id": "0_1_1b"}], early + late)
+        seqs, _ = R.build_sequences(load_jaad(root, cache_dir=tmp_path / f"c_{name}"))
+        seq = next(s for s in seqs if s.track == "0_1_1b")
+        assert seq.track_ego_actions[:5] == ["moving_fast"] * 5
+        keep = seq.track_frames <= 99
+        tables[name] = {enc: track_table(seq, ego_encoding=enc).loc[keep]
+                        for enc in ("velocity", "previous", "actions")}
+    for enc, cols in (("previous", EGO_COLUMNS), ("actions", EGO_ACTION_COLUMNS)):
+        np.testing.assert_array_equal(tables["stops"][enc][cols].to_numpy(),
+                                      tables["speeds_up"][enc][cols].to_numpy())
+    # the nearest-label rule lets the later stop reach back into frames 70-99
+    assert not np.array_equal(tables["stops"]["velocity"][EGO_COLUMNS].to_numpy(),
+                              tables["speeds_up"]["velocity"][EGO_COLUMNS].to_numpy())
+    with pytest.raises(ValueError, match="ego_encoding must be one of"):
+        track_table(seq, ego_encoding="future")
+
+
+def test_fingerprint_of_veh_systems_sees_the_ego_encoding(tmp_path, monkeypatch):
+    from pystanfldcrf.jaad import protocol as P
+
+    prep = P.prepare_sequences(write_jaad(tmp_path / "J", n_videos=2), "all", False, 0,
+                               cache_dir=tmp_path / "c")
+    before = {fs: P.system_fingerprint(prep, "fldcrf", fs, 0) for fs in ("mtn", "mtn+veh")}
+    assert before["mtn+veh"].parts["protocol"]["ego_encoding"] == P.EGO_ENCODING
+    assert "ego_encoding" not in before["mtn"].parts["protocol"]
+    other = next(e for e in ("velocity", "previous") if e != P.EGO_ENCODING)
+    monkeypatch.setattr(P, "EGO_ENCODING", other)
+    assert P.system_fingerprint(prep, "fldcrf", "mtn+veh", 0) != before["mtn+veh"]
+    assert P.system_fingerprint(prep, "fldcrf", "mtn", 0) == before["mtn"]
