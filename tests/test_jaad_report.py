@@ -84,16 +84,26 @@ def test_goal_status_names_the_windows_below_the_paper():
 
 def test_ego_distribution_counts_only_the_sequence_frames():
     class Seq:
-        def __init__(self, typ, ego, start, stop):
-            self.type, self.track_ego, self.start, self.stop = typ, ego, start, stop
+        id = "s"
 
-    seqs = [Seq("crossing", ["moving_fast"] * 5 + ["stopped"] * 5, 5, 10),
-            Seq("crossing", ["moving_slow"] * 10, 0, 5),
-            Seq("standing", [None] * 4, 0, 4)]
-    d = analysis.ego_distribution(seqs)
-    assert d["crossing"] == {"stopped": 50.0, "moving_slow": 50.0}
-    assert d["standing"] == {"None": 100.0}
-    assert "stopping" not in d
+        def __init__(self, typ, ego, start, stop, actions=None):
+            self.type, self.start, self.stop = typ, start, stop
+            self.track_ego = self.track_ego_previous = ego
+            self.track_ego_actions = actions
+
+    seqs = [Seq("crossing", ["moving_fast"] * 5 + ["stopped"] * 5, 5, 10,
+                ["decelerating"] * 8 + ["stopped"] * 2),
+            Seq("crossing", ["moving_slow"] * 10, 0, 5, ["moving_slow"] * 10),
+            Seq("standing", [None] * 4, 0, 4, [None] * 4)]
+    for encoding in ("velocity", "previous"):
+        d = analysis.ego_distribution(seqs, encoding)
+        assert d["crossing"] == {"stopped": 50.0, "moving_slow": 50.0}
+        assert d["standing"] == {"None": 100.0}
+        assert "stopping" not in d
+    a = analysis.ego_distribution(seqs, "actions")
+    assert a["crossing"] == {"decelerating": 30.0, "stopped": 20.0, "moving_slow": 50.0}
+    with pytest.raises(ValueError, match="needs track_ego_actions"):
+        analysis.ego_distribution([Seq("crossing", ["stopped"], 0, 1)], "actions")
 
 
 def test_paper_numbers_match_the_published_tables():

@@ -61,6 +61,20 @@ EGO_ENCODING = "previous"
 EGO_ENCODINGS = ("velocity", "previous", "actions")
 
 
+def track_ego_labels(seq: JAADSequence, encoding: str) -> list:
+    """The ego labels of ``seq``'s sampled track that ``encoding`` (one of
+    :data:`EGO_ENCODINGS`) one-hots: the nearest-imputed or previous-imputed speed labels,
+    or JAAD's actions as annotated."""
+    if encoding not in EGO_ENCODINGS:
+        raise ValueError(f"ego_encoding must be one of {EGO_ENCODINGS}, got {encoding!r}")
+    field = {"velocity": "track_ego", "previous": "track_ego_previous",
+             "actions": "track_ego_actions"}[encoding]
+    if getattr(seq, field) is None:
+        raise ValueError(f"sequence {seq.id}: ego_encoding {encoding!r} needs {field} "
+                         "(from JAAD's vehicle annotation)")
+    return list(getattr(seq, field))
+
+
 def track_table(seq: JAADSequence, method: str | None = None,
                 orientation: str | None = None, ego_encoding: str | None = None
                 ) -> pd.DataFrame:
@@ -71,14 +85,7 @@ def track_table(seq: JAADSequence, method: str | None = None,
     from pystanfldcrf.features import track_features
 
     encoding = EGO_ENCODING if ego_encoding is None else ego_encoding
-    if encoding not in EGO_ENCODINGS:
-        raise ValueError(f"ego_encoding must be one of {EGO_ENCODINGS}, got {encoding!r}")
-    field = {"velocity": "track_ego", "previous": "track_ego_previous",
-             "actions": "track_ego_actions"}[encoding]
-    if getattr(seq, field) is None:
-        raise ValueError(f"sequence {seq.id}: ego_encoding {encoding!r} needs {field} "
-                         "(from JAAD's vehicle annotation)")
-    ego = list(getattr(seq, field))
+    ego = track_ego_labels(seq, encoding)
 
     traffic = None
     if {"ped_crossing", "ped_sign", "stop_sign", "traffic_light"} <= set(seq.track_traffic):

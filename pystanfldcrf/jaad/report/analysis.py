@@ -109,6 +109,9 @@ def age_spread_interval(scored, starts: dict[str, int], n_boot: int = 2000, seed
 
 #: JAAD's ego-velocity labels as the systems see them (after imputation)
 EGO_LABELS: tuple[str, ...] = ("stopped", "moving_slow", "moving_fast", "None")
+#: JAAD's ego-vehicle actions as annotated
+EGO_ACTION_LABELS: tuple[str, ...] = ("stopped", "moving_slow", "moving_fast",
+                                      "decelerating", "accelerating", "None")
 
 #: constant predictors shown beside the systems (name -> label they always predict)
 REFERENCES: dict[str, int] = {"always crossing": CROSSING, "always not-crossing": NOT_CROSSING}
@@ -121,12 +124,16 @@ def reference_entries(scored) -> dict[str, dict]:
             for name, label in REFERENCES.items()}
 
 
-def ego_distribution(sequences) -> dict[str, dict[str, float]]:
-    """Per type, the share (%) of the sequences' frames with each ego-velocity label."""
+def ego_distribution(sequences, encoding: str | None = None) -> dict[str, dict[str, float]]:
+    """Per type, the share (%) of the sequences' frames with each ego label of ``encoding``
+    (default: the systems', ``jaad.features.EGO_ENCODING``; "actions": as annotated)."""
+    from ..features import EGO_ENCODING, track_ego_labels
+
+    enc = EGO_ENCODING if encoding is None else encoding
     out: dict[str, dict[str, float]] = {}
     for typ in SEQUENCE_TYPES:
         labels = [str(lab) for s in sequences if s.type == typ
-                  for lab in s.track_ego[s.start:s.stop]]
+                  for lab in track_ego_labels(s, enc)[s.start:s.stop]]
         if labels:
             vals, counts = np.unique(labels, return_counts=True)
             out[typ] = {str(v): float(c * 100.0 / len(labels))

@@ -12,7 +12,13 @@ from ...evaluation.labels import SEQUENCE_TYPES
 from ...evaluation.metrics import WINDOWS, balanced_accuracy, lead_time
 from ...evaluation.results import system_name
 from .. import rules
-from ..features import FILTER_FROM, LATERAL_SPEEDS, MOTION_METHOD, MOTION_ORIENTATION
+from ..features import (
+    EGO_ENCODING,
+    FILTER_FROM,
+    LATERAL_SPEEDS,
+    MOTION_METHOD,
+    MOTION_ORIENTATION,
+)
 from ..protocol import (
     DESIGN_SEED,
     JAAD_SEQUENCE_WEIGHTS,
@@ -22,6 +28,7 @@ from ..protocol import (
 )
 from .analysis import (
     AGE_MIN_FRAMES,
+    EGO_ACTION_LABELS,
     EGO_LABELS,
     age_spread_interval,
     direction_counts,
@@ -179,17 +186,28 @@ def named_sequences(prep, scored: dict) -> list[str]:
 
 def ego_labels(prep) -> list[str]:
     """Share of the ego-velocity labels and the motion directions, per type."""
-    lines = ["### Ego-velocity labels and motion direction per type", "",
-             "Share of the frames (%) with each JAAD ego-vehicle label (decelerating / "
-             "accelerating imputed from the nearest stopped / moving_slow / moving_fast "
-             "frame of the clip), and the sequences per JAAD `motion_direction`:", "",
-             "| type | " + " | ".join(EGO_LABELS) + " | motion_direction |",
-             "|" + "---|" * (len(EGO_LABELS) + 2)]
+    lines = ["### Ego-vehicle labels and motion direction per type", "",
+             "Share of the frames (%) with each JAAD ego-vehicle action as annotated, then "
+             f"with each speed label as the systems see it (`{EGO_ENCODING}`: "
+             + {"previous": "decelerating / accelerating take the clip's last stopped / "
+                            "moving_slow / moving_fast label at or before the frame, None "
+                            "before the clip's first",
+                "velocity": "decelerating / accelerating take the clip's nearest stopped / "
+                            "moving_slow / moving_fast label, which may be a later frame",
+                "actions": "the actions themselves"}.get(EGO_ENCODING, EGO_ENCODING)
+             + "; reports/jaad/context_design.md), and the sequences per JAAD "
+             "`motion_direction`:", "",
+             "| type | " + " | ".join(f"{k} (annotated)" for k in EGO_ACTION_LABELS) + " | "
+             + " | ".join(EGO_LABELS) + " | motion_direction |",
+             "|" + "---|" * (len(EGO_ACTION_LABELS) + len(EGO_LABELS) + 2)]
+    actions = ego_distribution(prep.sequences, "actions")
     ego = ego_distribution(prep.sequences)
     dirs = direction_counts(prep.sequences)
     for t in SEQUENCE_TYPES:
-        d = ego.get(t, {})
-        lines.append(f"| {t} | " + " | ".join(f"{d.get(k, 0.0):.0f}" for k in EGO_LABELS)
+        a, d = actions.get(t, {}), ego.get(t, {})
+        lines.append(f"| {t} | "
+                     + " | ".join(f"{a.get(k, 0.0):.0f}" for k in EGO_ACTION_LABELS) + " | "
+                     + " | ".join(f"{d.get(k, 0.0):.0f}" for k in EGO_LABELS)
                      + " | " + ", ".join(f"{k} {v}" for k, v in sorted(dirs.get(t, {}).items()))
                      + " |")
     return lines + [""]
@@ -236,7 +254,18 @@ def motion_features() -> list[str]:
                                                     "see `FLDCRFFamily`"))
         + "; chosen with the lateral speeds, the filter start and the transition prior on "
         "the inner cross-validation: see [training_design.md](training_design.md).",
-        ""]
+        "",
+        *([("Vehicle context read online: JAAD labels most frames of the tracks "
+            "`decelerating` or `accelerating`, and the paper's ego velocity is one of "
+            "stopped / moving_slow / moving_fast. The systems give such a frame the clip's "
+            "last speed label at or before it (`EGO_ENCODING = \"previous\"`); the design "
+            "before took the nearest one, which for 10 % of the frames (25-28 % at track "
+            "ages 40-59) was a later frame's: the context read where the car would be. "
+            "Chosen on the inner cross-validation among the online-valid encodings: see "
+            "[context_design.md](context_design.md) and "
+            "[context_by_age.md](context_by_age.md)."), ""]
+          if EGO_ENCODING == "previous" else []),
+        ]
 
 
 def protocol_text(protocol: dict) -> list[str]:
