@@ -116,6 +116,8 @@ def vname(method: str, orientation: str, transition: float | None = None) -> str
 
 
 def track_tables(seq, method: str, orientation: str, smooth: bool = True) -> pd.DataFrame:
+    """The motion-feature variants of the first three rounds, with their ego labels
+    (``velocity``: the encoding of those rounds, so their reports repeat as committed)."""
     cam = approximate_camera(*seq.image_size)
     return track_features(seq.track_boxes, seq.track_observed, camera=cam,
                           ego_labels=list(seq.track_ego), frame_ids=seq.track_frames,
@@ -605,12 +607,13 @@ def drift_only(args, seqs, t_start) -> int:
     return 0
 
 
-def context_frames(seqs) -> pd.DataFrame:
-    """Every sequence frame's vehicle-context columns (the systems' ``veh``: ego depth and the
-    ego-velocity one-hot) with its type, training label and track-age bin."""
+def context_frames(seqs, encoding: str) -> pd.DataFrame:
+    """Every sequence frame's vehicle-context columns (``veh``: ego depth and the
+    ego-velocity one-hot of ``encoding``, "velocity" or "previous") with its type, training
+    label and track-age bin."""
     rows = []
     for s in seqs:
-        tab = jp.track_table(s)
+        tab = jp.track_table(s, ego_encoding=encoding)
         veh = tab[EGO_COLUMNS].to_numpy(dtype=float)[s.start:s.stop]
         age = np.arange(s.start, s.stop)
         rows.append(pd.DataFrame(veh, columns=EGO_COLUMNS).assign(
@@ -685,11 +688,12 @@ def context_drift(args, seqs, t_start) -> int:
     lines = ["# JAAD vehicle context by track age (no fitting)", "",
              "Command: `.venv/bin/python benchmarks/jaad_diagnostics.py --context-drift --out "
              f"{args.out}`. Machine: {machine_description()}.", "",
-             "The systems' vehicle-context columns (`veh`: `ego_dep`, the depth of the "
+             "The vehicle-context columns (`veh`: `ego_dep`, the depth of the "
              "pedestrian's feet from the calibrated depth lines, m; and JAAD's ego-velocity "
-             "label one-hot) per 10-frame bin of track age (sampled frames since the track's "
-             "first frame), over the frames of the sequences: mean depth (m) / share of frames "
-             "whose ego label is `stopped` (%) (frames in parentheses), and the Spearman "
+             "label one-hot, for the two ways of giving JAAD's decelerating / accelerating "
+             "frames a speed label) per 10-frame bin of track age (sampled frames since the "
+             "track's first frame), over the frames of the sequences: mean depth (m) / share "
+             "of frames whose ego label is `stopped` (%) (frames in parentheses), and the Spearman "
              "correlation of each with the track age. The motion features of the systems are "
              "flat in track age (drift_by_age.md); a context column that moves with the "
              "track age for every type, and is more often `stopped` on crossing frames, "
@@ -698,18 +702,38 @@ def context_drift(args, seqs, t_start) -> int:
     for title, sq in (("Paper draw (seed 0, the report's sequences)", seqs),
                       (f"Every eligible sequence ({len(prep_all.sequences)})",
                        prep_all.sequences)):
-        df = context_frames(sq)
-        lines += [f"## {title}", "", "Per sequence type:", "", *header,
-                  *context_rows(df, "type", SEQUENCE_TYPES), "",
-                  "Per training label (the label the systems learn for the frame):", "",
-                  *header, *context_rows(df, "crossing", (True, False)), "",
+        lines += [f"## {title}", "",
                   "JAAD's ego actions as annotated (% of the frames per track-age bin), and "
-                  "the frames whose `velocity` one-hot (the present encoding until round 4, "
+                  "the frames whose `velocity` one-hot (the systems' encoding before round 4, "
                   "context_design.md) takes its label from a later frame of the clip:", "",
                   *action_rows(sq), ""]
-        early = df[df["bin"] <= 1]
-        late = df[df["bin"] >= len(ja.AGE_BINS) - 1]
-        lines += [f"In track ages 0-19, {early['ego_vel_stopped'].mean() * 100:.0f} % of the "
+        for encoding, what in CONTEXT_DRIFT_ENCODINGS.items():
+            df = context_frames(sq, encoding)
+            lines += [f"### Ego labels `{encoding}` ({what})", "", "Per sequence type:", "",
+                      *header, *context_rows(df, "type", SEQUENCE_TYPES), "",
+                      "Per training label (the label the systems learn for the frame):", "",
+                      *header, *context_rows(df, "crossing", (True, False)), "",
+                      *context_summary(df), ""]
+    lines += [f"({(time.perf_counter() - t_start) / 60:.1f} min)", ""]
+    write_report(args.out, lines)
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+#: the encodings --context-drift measures, and what they are
+CONTEXT_DRIFT_ENCODINGS = {
+    "velocity": "the nearest speed label of the clip, earlier or later: the systems' before "
+                "round 4",
+    "previous": "the clip's last speed label at or before the frame: the systems' since "
+                "round 4"}
+
+
+def context_summary(df: pd.DataFrame) -> list[str]:
+    """One paragraph: `stopped` share and depth early and late in the tracks, and the
+    crossing minus not-crossing gaps within each age bin."""
+    early = df[df["bin"] <= 1]
+    late = df[df["bin"] >= len(ja.AGE_BINS) - 1]
+    return [f"In track ages 0-19, {early['ego_vel_stopped'].mean() * 100:.0f} % of the "
                   f"frames have the ego label `stopped` and the mean depth is "
                   f"{early['ego_dep'].mean():.1f} m; at 60+, "
                   f"{late['ego_vel_stopped'].mean() * 100:.0f} % and "
@@ -717,11 +741,7 @@ def context_drift(args, seqs, t_start) -> int:
                   f"frames: {df.loc[df['crossing'], 'ego_vel_stopped'].mean() * 100:.0f} % / "
                   f"{df.loc[~df['crossing'], 'ego_vel_stopped'].mean() * 100:.0f} % over all "
                   "ages; within each age bin, crossing minus not-crossing frames: "
-                  + ", ".join(within_bin_gaps(df)) + ".", ""]
-    lines += [f"({(time.perf_counter() - t_start) / 60:.1f} min)", ""]
-    write_report(args.out, lines)
-    print(f"wrote {args.out}", file=sys.stderr)
-    return 0
+                  + ", ".join(within_bin_gaps(df)) + "."]
 
 
 def report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs, shared
