@@ -121,6 +121,21 @@ def test_benchmark_inputs_are_relative_boxes_and_speed(ann):
     np.testing.assert_array_equal(x[0, :, 4], np.where(s.frames[0, 1:] < 70, 1.0, 3.0))
 
 
+def test_our_ego_context_is_the_windows_annotated_actions(ann):
+    """Only the window's own ego labels: decelerating stays decelerating (the nearest-label
+    rule would have read the clip's other frames)."""
+    from pystanfldcrf.benchmark.inputs import our_features
+
+    s = build_samples(ann, "train", "beh")
+    x, cols = our_features(ann, s)
+    k = next(i for i in range(len(s)) if s.frames[i].min() < 70 <= s.frames[i].max())
+    slow = x[k, :, cols.index("ego_act_moving_slow")]
+    dec = x[k, :, cols.index("ego_act_decelerating")]
+    np.testing.assert_array_equal(slow, (s.frames[k] < 70).astype(float))
+    np.testing.assert_array_equal(dec, (s.frames[k] >= 70).astype(float))
+    assert "ego_vel_stopped" not in cols
+
+
 def test_class_weights_are_the_opposite_class_share():
     assert class_weights(np.array([1, 1, 1, 0])) == {0: 0.75, 1: 0.25}
     with pytest.raises(ValueError):

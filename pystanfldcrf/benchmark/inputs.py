@@ -6,9 +6,11 @@
   computed from the 16 observed frames of each sample *only* - nothing before the window
   and nothing after it (the Kalman smoother runs on the window), so our systems observe
   exactly what the benchmark's do. The camera is the approximate JAAD camera of
-  :mod:`..jaad.camera`; the ego labels are the clip's velocity labels with
-  decelerating / accelerating frames imputed from the nearest labelled frame of the clip
-  (:func:`..jaad.rules.clip_ego_velocity`). The motion fit spans
+  :mod:`..jaad.camera`; the ego context is JAAD's five ego-vehicle actions of the window's
+  frames as annotated, one-hot (``ego_encoding="actions"``: the information of the
+  benchmark's own speed input). Feature version 1 imputed decelerating / accelerating from
+  the nearest speed-labelled frame of the clip, which could lie after the window: the
+  features read the car's future. The motion fit spans
   :data:`MOTION_TAU` = 10 frames (1/3 s at 30 fps).
 
 Computing our features takes tens of milliseconds per sample; :func:`sample_features`
@@ -36,7 +38,7 @@ logger = logging.getLogger(__name__)
 
 INPUT_SETS = ("box+speed", "mtn", "mtn+veh")
 MOTION_TAU = 10
-FEATURE_VERSION = 1
+FEATURE_VERSION = 2  # 2: ego actions as annotated (1 read later frames' labels)
 CHUNK = 400
 
 
@@ -47,7 +49,7 @@ def _window_features(boxes: np.ndarray, frames: np.ndarray, ego: list, size: tup
     from ..jaad.camera import approximate_camera
 
     table = track_features(boxes, camera=approximate_camera(*size), ego_labels=ego,
-                           frame_ids=frames, tau=MOTION_TAU)
+                           ego_encoding="actions", frame_ids=frames, tau=MOTION_TAU)
     cols = feature_columns("mtn+veh", table.columns)
     return table[cols].to_numpy(dtype=float), cols
 
@@ -63,9 +65,9 @@ def feature_chunk(boxes: np.ndarray, frames: np.ndarray, egos: list[list], sizes
 
 
 def _ego_labels(ann: JAADAnnotations) -> dict[str, dict[int, Any]]:
-    from ..jaad.rules import clip_ego_velocity
-
-    return {str(v): clip_ego_velocity(g).to_dict() for v, g in ann.vehicle.groupby("video")}
+    """JAAD's ego-vehicle action per frame of every clip, as annotated."""
+    return {str(v): g.set_index("frame")["action"].to_dict()
+            for v, g in ann.vehicle.groupby("video")}
 
 
 def _key(samples: BenchmarkSamples) -> str:
