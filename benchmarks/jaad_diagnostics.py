@@ -56,6 +56,14 @@ within 2 points of the best balanced accuracy" and chose patterns / 0.01, whose 
 age table then showed the remaining drift in a track's first frames; the lateral speeds and
 the track start were added and the rule above set after inner-CV probe runs of this grid
 had been seen (the report also names what the first rule would choose on it).
+
+``--context`` (report: reports/jaad/context_design.md) is the fourth selection, inner CV
+only: how the ``veh`` columns read JAAD's ego labels (``velocity``: an acceleration frame
+takes the clip's nearest speed label, which may be a later frame - the reference, not
+eligible; ``actions``: the five actions one-hot; ``previous``: the clip's last speed label
+at or before the frame), with and without ``ego_dep``, by the ``--training`` rule.
+``--context-drift`` (reports/jaad/context_by_age.md) measures the context columns by track
+age without fitting. The first three selections' reports were made with ``velocity``.
 """
 
 from __future__ import annotations
@@ -308,6 +316,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None,
                     help="report file (default: reports/jaad/ + diagnostics.md, or the mode's "
                          "own: training_design.md, dynamics.md, drift_by_age.md, "
+                         "context_design.md, "
                          "context_by_age.md)")
     ap.add_argument("--dynamics", action="store_true",
                     help="only the FLDCRF dynamics check (one fit, no fold scoring), to --out")
