@@ -52,7 +52,7 @@ STATIC_COLUMNS: list[str] = ["ped_crossing", "ped_sign", "stop_sign",
 
 _EGO_CODES = {0: "stopped", 1: "moving_slow", 2: "moving_fast", 3: "decelerating",
               4: "accelerating"}
-_NO_VELOCITY = {"decelerating", "accelerating", "", "none", "nan", "unknown", "n/a"}
+_UNLABELLED = {"", "none", "nan", "unknown", "n/a"}
 _LIGHT_CODES = {0: "n/a", 1: "red", 2: "green"}
 _LIGHTS = {"n/a": None, "na": None, "none": None, "": None, "red": 0, "yellow": 1, "amber": 1,
            "green": 2}
@@ -91,22 +91,9 @@ def vehicle_context(ped_box, vehicle_boxes, ped_depth: float, vehicle_depths,
 
 
 def _ego_label(value, frame: int) -> str | None:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return None
-    if isinstance(value, float | np.floating) and float(value).is_integer():
-        value = int(value)  # integer codes read into a float column
-    if isinstance(value, int | np.integer):
-        if int(value) not in _EGO_CODES:
-            raise ValueError(f"ego_labels: unknown code {value} in frame {frame} (expected "
-                             f"{_EGO_CODES})")
-        value = _EGO_CODES[int(value)]
-    label = str(value).strip().lower()
-    if label in EGO_VELOCITIES:
-        return label
-    if label in _NO_VELOCITY:
-        return None
-    raise ValueError(f"ego_labels: unknown label {value!r} in frame {frame} (expected one of "
-                     f"{EGO_VELOCITIES + ('decelerating', 'accelerating')})")
+    """The velocity label of one frame; None for acceleration and unlabelled frames."""
+    action = _ego_action(value, frame)
+    return action if action in EGO_VELOCITIES else None
 
 
 def impute_ego_velocity(ego_labels, direction: str = "nearest") -> list[str | None]:
@@ -149,7 +136,7 @@ def _ego_action(value, frame: int) -> str | None:
     label = str(value).strip().lower()
     if label in EGO_ACTIONS:
         return label
-    if label in _NO_VELOCITY:
+    if label in _UNLABELLED:
         return None
     raise ValueError(f"ego_labels: unknown label {value!r} in frame {frame} (expected one of "
                      f"{EGO_ACTIONS})")
