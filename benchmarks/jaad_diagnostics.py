@@ -622,7 +622,7 @@ def context_frames(seqs, encoding: str) -> pd.DataFrame:
     label and track-age bin."""
     rows = []
     for s in seqs:
-        tab = jp.track_table(s, ego_encoding=encoding)
+        tab = track_table(s, ego_encoding=encoding)
         veh = tab[EGO_COLUMNS].to_numpy(dtype=float)[s.start:s.stop]
         age = np.arange(s.start, s.stop)
         rows.append(pd.DataFrame(veh, columns=EGO_COLUMNS).assign(
@@ -871,8 +871,6 @@ def reading(drift, inner, outer, chosen, refs) -> list[str]:
     ]
 
 
-
-
 #: --context: the ego-label encodings and whether ego_dep is kept; "velocity" is measured
 #: for reference but not eligible (its imputation reads later frames' labels)
 CONTEXT_ENCODINGS = ("velocity", "actions", "previous")
@@ -939,7 +937,7 @@ def context_design(args, seqs, plan, layers, states, starts, t_start) -> int:
              "accuracy, then the smallest larger-of-the-two age spreads, crossing and "
              f"standing, variants within {TRAINING_TIE:g} point tied, the tie to the higher "
              "balanced accuracy) over the online-valid variants only; the `velocity` rows "
-             "are the present design, for reference, and cannot be chosen.", "",
+             "are the design before this round, for reference, and cannot be chosen.", "",
              f"FLDCRF {layers}/{states}, mtn+veh, the paper draw (seed {jp.DESIGN_SEED}) and "
              "folds of `pystanfldcrf reproduce jaad`; balanced accuracy and spreads as in "
              "training_design.md (inner validation parts of the 5 outer training parts; "

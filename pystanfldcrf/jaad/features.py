@@ -38,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from ..evaluation.protocol import CVData
+from ..features import EGO_ENCODINGS
 from .camera import approximate_camera
 from .rules import PRED_AHEAD, JAADSequence
 
@@ -58,13 +59,12 @@ JAAD_SYSTEMS: tuple[str, ...] = ("mtn", "mtn+veh", "mtn+veh+sta")
 #: see ``pystanfldcrf.features.ego_context``). "previous" was chosen on the inner CV among
 #: the online-valid ones (reports/jaad/context_design.md); "velocity" was the design before
 EGO_ENCODING = "previous"
-EGO_ENCODINGS = ("velocity", "previous", "actions")
 
 
 def track_ego_labels(seq: JAADSequence, encoding: str) -> list:
     """The ego labels of ``seq``'s sampled track that ``encoding`` (one of
-    :data:`EGO_ENCODINGS`) one-hots: the nearest-imputed or previous-imputed speed labels,
-    or JAAD's actions as annotated."""
+    ``pystanfldcrf.features.EGO_ENCODINGS``) one-hots: the nearest-imputed or
+    previous-imputed speed labels, or JAAD's actions as annotated."""
     if encoding not in EGO_ENCODINGS:
         raise ValueError(f"ego_encoding must be one of {EGO_ENCODINGS}, got {encoding!r}")
     field = {"velocity": "track_ego", "previous": "track_ego_previous",
