@@ -302,9 +302,9 @@ def build_sequences(ann: JAADAnnotations, camera_fy=None) -> tuple[list[JAADSequ
                   for r in ann.attributes.itertuples(index=False)}
                  if {"video", "track", "motion_direction"} <= set(ann.attributes.columns)
                  else {})
-    veh = {v: clip_ego_velocity(g) for v, g in ann.vehicle.groupby("video")}
-    actions = {v: g.set_index("frame")["action"] for v, g in ann.vehicle.groupby("video")}
-    previous = {v: clip_ego_velocity(g, "previous") for v, g in ann.vehicle.groupby("video")}
+    # per clip, its ego labels by native frame: nearest-imputed, previous-imputed, annotated
+    clip_ego = {v: (clip_ego_velocity(g), clip_ego_velocity(g, "previous"),
+                    g.set_index("frame")["action"]) for v, g in ann.vehicle.groupby("video")}
     traf = {v: g.set_index("frame") for v, g in ann.traffic.groupby("video")}
     beh = ann.boxes[ann.boxes["label"] == "pedestrian"]
     counts = {"candidates": dict.fromkeys(SEQUENCE_TYPES, 0),
@@ -327,12 +327,8 @@ def build_sequences(ann: JAADAnnotations, camera_fy=None) -> tuple[list[JAADSequ
             keep = native[(native % step) == phase]
             idx = keep - first
             seg = np.flatnonzero((idx >= cand.seg_start) & (idx < cand.seg_stop))
-            ego_all = veh.get(video)
-            ego = [ego_all.get(int(f)) if ego_all is not None else None for f in keep]
-            act_all = actions.get(video)
-            acts = [act_all.get(int(f)) if act_all is not None else None for f in keep]
-            prev_all = previous.get(video)
-            prev = [prev_all.get(int(f)) if prev_all is not None else None for f in keep]
+            ego, prev, acts = ([labels.get(int(f)) for f in keep] for labels in
+                               clip_ego.get(video, ({}, {}, {})))
             if cand.type == "standing":
                 boxes = tt[["x1", "y1", "x2", "y2"]].to_numpy()[idx]
                 height = boxes[:, 3] - boxes[:, 1]

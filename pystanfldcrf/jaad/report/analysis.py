@@ -10,6 +10,7 @@ import numpy as np
 from ...evaluation.labels import CROSSING, NOT_CROSSING, SEQUENCE_TYPES
 from ...evaluation.metrics import aligned_table, constant_predictor
 from ...evaluation.results import scored_entry
+from ...features import EGO_ACTIONS
 
 #: track-age bins of the drift check (sampled frames since the track's first frame)
 AGE_BINS: tuple[str, ...] = ("0-9", "10-19", "20-29", "30-39", "40-49", "50-59", "60+")
@@ -110,8 +111,7 @@ def age_spread_interval(scored, starts: dict[str, int], n_boot: int = 2000, seed
 #: JAAD's ego-velocity labels as the systems see them (after imputation)
 EGO_LABELS: tuple[str, ...] = ("stopped", "moving_slow", "moving_fast", "None")
 #: JAAD's ego-vehicle actions as annotated
-EGO_ACTION_LABELS: tuple[str, ...] = ("stopped", "moving_slow", "moving_fast",
-                                      "decelerating", "accelerating", "None")
+EGO_ACTION_LABELS: tuple[str, ...] = (*EGO_ACTIONS, "None")
 
 #: constant predictors shown beside the systems (name -> label they always predict)
 REFERENCES: dict[str, int] = {"always crossing": CROSSING, "always not-crossing": NOT_CROSSING}
