@@ -64,6 +64,13 @@ eligible; ``actions``: the five actions one-hot; ``previous``: the clip's last s
 at or before the frame), with and without ``ego_dep``, by the ``--training`` rule.
 ``--context-drift`` (reports/jaad/context_by_age.md) measures the context columns by track
 age without fitting. The first three selections' reports were made with ``velocity``.
+
+``--gaps`` (report: reports/jaad/gaps_design.md) is the fifth selection, inner CV only: how
+the boxes of fully occluded or missing frames are filled (``interpolate`` between the boxes
+around the gap - it reads the frame where the pedestrian reappears: the reference, not
+eligible; ``predict``: the Kalman filter's constant-velocity prediction; ``hold``: the last
+filtered box), with and without ``ego_dep``, by the ``--training`` rule. The first four
+selections' reports were made with ``interpolate``.
 """
 
 from __future__ import annotations
@@ -95,7 +102,14 @@ from pystanfldcrf.evaluation import (
     window_table,
 )
 from pystanfldcrf.evaluation.families import training_weights
-from pystanfldcrf.features import EGO_COLUMNS, MOTION_COLUMNS, SPEED_COLUMNS, track_features
+from pystanfldcrf.features import (
+    EGO_COLUMNS,
+    GAP_FILLS,
+    MOTION_COLUMNS,
+    ONLINE_GAP_FILLS,
+    SPEED_COLUMNS,
+    track_features,
+)
 from pystanfldcrf.jaad import protocol as jp
 from pystanfldcrf.jaad.camera import approximate_camera
 from pystanfldcrf.jaad.features import (
@@ -305,7 +319,7 @@ def _f(v) -> str:
 #: the report each single-measurement mode writes without --out
 MODE_REPORTS = {"training": "training_design.md", "dynamics": "dynamics.md",
                 "drift_only": "drift_by_age.md", "context_drift": "context_by_age.md",
-                "context": "context_design.md"}
+                "context": "context_design.md", "gaps": "gaps_design.md"}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -333,6 +347,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--context", action="store_true",
                     help="only the vehicle-context selection (ego-label encoding x depth, "
                          "inner CV), to --out")
+    ap.add_argument("--gaps", action="store_true",
+                    help="only the gap-fill selection (occluded frames' boxes x depth, inner "
+                         "CV), to --out")
     args = ap.parse_args(argv)
     if args.out is None:   # each mode its own report, so none overwrites diagnostics.md
         mode = next((m for m in MODE_REPORTS if getattr(args, m)), None)
@@ -359,6 +376,8 @@ def main(argv: list[str] | None = None) -> int:
         return training_design(args, seqs, plan, layers, states, starts, t_start)
     if args.context:
         return context_design(args, seqs, plan, layers, states, starts, t_start)
+    if args.gaps:
+        return gaps_design(args, seqs, plan, layers, states, starts, t_start)
     shared = shared_motion_stats(load_jaad(args.jaad), seqs)
     drift, inner, outer = {}, {}, {}
     features = {}
@@ -890,30 +909,78 @@ def _context_text(key) -> str:
     return f"{encoding} | {'ego_dep' if depth else 'none'}"
 
 
+def design_round(args, seqs, plan, layers, states, starts, variants) -> dict:
+    """Score each variant (key -> (tables by sequence id, depth kept)) on the inner CV:
+    FLDCRF fitted with the systems' training design on every inner training part,
+    filtered on the inner validation parts; :func:`inner_summary` per key."""
+    inner_parts = [(tr, va) for fold in plan for tr, va in fold.inner]
+    results = {}
+    for key, (tables, depth) in variants.items():
+        X, H = [], []
+        for s in seqs:
+            x = tables[s.id][context_columns(tables[s.id], depth)].to_numpy(float)
+            X.append(x[s.start:s.stop])
+            H.append(x[:s.start])
+        t0 = time.perf_counter()
+        preds = predict_parts(seqs, X, inner_parts, layers, states, args.jobs,
+                              JAAD_TRANSITION_SIGMA2, JAAD_SEQUENCE_WEIGHTS,
+                              H if jp.FILTER_FROM == "track" else None)
+        results[key] = inner_summary(seqs, plan, preds, starts)
+        print(f"{' | '.join(map(str, key))}: inner balanced {results[key]['balanced']:.1f}, "
+              f"spread {results[key]['spread']} ({time.perf_counter() - t0:.0f} s)",
+              file=sys.stderr)
+    return results
+
+
+def design_tables(results: dict, chosen, eligible, text, heads: str) -> list[str]:
+    """The round's two tables: inner balanced accuracy per window and spreads, then the
+    accuracy per track-age bin; ``text(key)`` gives a row's first cells (``heads``)."""
+    n = heads.count("|") + 1
+    lines = [f"| {heads} | " + " | ".join(WINDOWS)
+             + " | mean | age spread crossing | age spread standing |",
+             "|" + "---|" * (len(WINDOWS) + n + 3)]
+    for key, r in results.items():
+        mark = " **(chosen)**" if key == chosen else (
+            " (reference, not eligible)" if key not in eligible else "")
+        lines.append(f"| {text(key)}{mark} | " + " | ".join(
+            f"{r['balanced_windows'][w]:.1f}" for w in WINDOWS) + f" | {r['balanced']:.1f} | "
+            f"{r['spread']['crossing']:.1f} | {r['spread']['standing']:.1f} |")
+    lines += ["", "Inner-validation accuracy (%) per 10-frame bin of track age (mean over the "
+              "outer training parts; all bins):", "",
+              f"| {heads} | type | " + " | ".join(ja.AGE_BINS) + " |",
+              "|" + "---|" * (len(ja.AGE_BINS) + n + 1)]
+    for key, r in results.items():
+        for typ, bins in r["ages"].items():
+            lines.append(f"| {text(key)} | {typ} | " + " | ".join(
+                f"{bins[b]:.0f}" if b in bins else "-" for b in ja.AGE_BINS) + " |")
+    return lines
+
+
+def _design_setup(args, layers, states) -> str:
+    return (f"FLDCRF {layers}/{states}, mtn+veh, the paper draw (seed {jp.DESIGN_SEED}) and "
+            "folds of `pystanfldcrf reproduce jaad`; balanced accuracy and spreads as in "
+            "training_design.md (inner validation parts of the 5 outer training parts; "
+            "outer test parts not used).")
+
+
+def _rule_text() -> str:
+    return (f"the training-design rule (training_design.md: at least {TRAINING_FLOOR:g} % "
+            "mean inner balanced accuracy, then the smallest larger-of-the-two age spreads, "
+            f"crossing and standing, variants within {TRAINING_TIE:g} point tied, the tie "
+            "to the higher balanced accuracy)")
+
+
 def context_design(args, seqs, plan, layers, states, starts, t_start) -> int:
     """``--context``: the ego-label encoding x ego depth on the inner CV, the rest of the
     design as the systems' (round 4; module doc of context_design.md)."""
-    inner_parts = [(tr, va) for fold in plan for tr, va in fold.inner]
-    results = {}
+    variants = {}
     for encoding in CONTEXT_ENCODINGS:
-        tables = {s.id: track_table(s, ego_encoding=encoding) for s in seqs}
-        for depth in CONTEXT_DEPTH:
-            key = (encoding, depth)
-            X, H = [], []
-            for s in seqs:
-                x = tables[s.id][context_columns(tables[s.id], depth)].to_numpy(float)
-                X.append(x[s.start:s.stop])
-                H.append(x[:s.start])
-            t0 = time.perf_counter()
-            preds = predict_parts(seqs, X, inner_parts, layers, states, args.jobs,
-                                  JAAD_TRANSITION_SIGMA2, JAAD_SEQUENCE_WEIGHTS,
-                                  H if jp.FILTER_FROM == "track" else None)
-            results[key] = inner_summary(seqs, plan, preds, starts)
-            print(f"{_context_text(key)}: inner balanced {results[key]['balanced']:.1f}, "
-                  f"spread {results[key]['spread']} ({time.perf_counter() - t0:.0f} s)",
-                  file=sys.stderr)
-    online = {k: r for k, r in results.items() if k[0] in CONTEXT_ONLINE}
-    chosen = choose_training(online)
+        tables = {s.id: track_table(s, ego_encoding=encoding, gap_fill="interpolate")
+                  for s in seqs}
+        variants.update({(encoding, depth): (tables, depth) for depth in CONTEXT_DEPTH})
+    results = design_round(args, seqs, plan, layers, states, starts, variants)
+    eligible = [k for k in results if k[0] in CONTEXT_ONLINE]
+    chosen = choose_training({k: results[k] for k in eligible})
     wall = time.perf_counter() - t_start
     lines = ["# JAAD: the vehicle-context columns (inner-CV selection, round 4)", "",
              f"Command: `.venv/bin/python benchmarks/jaad_diagnostics.py --context --setting "
@@ -929,37 +996,69 @@ def context_design(args, seqs, plan, layers, states, starts, t_start) -> int:
              "clip's last speed label at or before the frame (it was added after the "
              "`velocity` and `actions` rows had been seen, inner CV only, said as it "
              "happened). Variants: encoding x with / without `ego_dep`; the "
-             f"rest is the systems' design (motion {MOTION_METHOD}/{MOTION_ORIENTATION}"
-             f"{' + lateral speeds' if LATERAL_SPEEDS else ''}, filter from the "
-             f"{jp.FILTER_FROM}, sequence weights {JAAD_SEQUENCE_WEIGHTS}, transition prior "
-             f"{JAAD_TRANSITION_SIGMA2:g}). Rule, fixed before the run: the training-design "
-             f"rule (training_design.md: at least {TRAINING_FLOOR:g} % mean inner balanced "
-             "accuracy, then the smallest larger-of-the-two age spreads, crossing and "
-             f"standing, variants within {TRAINING_TIE:g} point tied, the tie to the higher "
-             "balanced accuracy) over the online-valid variants only; the `velocity` rows "
-             "are the design before this round, for reference, and cannot be chosen.", "",
-             f"FLDCRF {layers}/{states}, mtn+veh, the paper draw (seed {jp.DESIGN_SEED}) and "
-             "folds of `pystanfldcrf reproduce jaad`; balanced accuracy and spreads as in "
-             "training_design.md (inner validation parts of the 5 outer training parts; "
-             "outer test parts not used).", "",
-             "| ego labels | depth | " + " | ".join(WINDOWS)
-             + " | mean | age spread crossing | age spread standing |",
-             "|" + "---|" * (len(WINDOWS) + 5)]
-    for key, r in results.items():
-        mark = " **(chosen)**" if key == chosen else (
-            " (reference, not eligible)" if key[0] not in CONTEXT_ONLINE else "")
-        lines.append(f"| {_context_text(key)}{mark} | " + " | ".join(
-            f"{r['balanced_windows'][w]:.1f}" for w in WINDOWS) + f" | {r['balanced']:.1f} | "
-            f"{r['spread']['crossing']:.1f} | {r['spread']['standing']:.1f} |")
-    lines += ["", "Inner-validation accuracy (%) per 10-frame bin of track age (mean over the "
-              "outer training parts; all bins):", "",
-              "| ego labels | depth | type | " + " | ".join(ja.AGE_BINS) + " |",
-              "|" + "---|" * (len(ja.AGE_BINS) + 3)]
-    for key, r in results.items():
-        for typ, bins in r["ages"].items():
-            lines.append(f"| {_context_text(key)} | {typ} | " + " | ".join(
-                f"{bins[b]:.0f}" if b in bins else "-" for b in ja.AGE_BINS) + " |")
+             f"rest is the systems' design of that round (motion {MOTION_METHOD}/"
+             f"{MOTION_ORIENTATION}{' + lateral speeds' if LATERAL_SPEEDS else ''}, gaps "
+             f"interpolated, filter from the {jp.FILTER_FROM}, sequence weights "
+             f"{JAAD_SEQUENCE_WEIGHTS}, transition prior {JAAD_TRANSITION_SIGMA2:g}). Rule, "
+             f"fixed before the run: {_rule_text()} over the online-valid variants only; the "
+             "`velocity` rows are the design before this round, for reference, and cannot "
+             "be chosen.", "", _design_setup(args, layers, states), ""]
+    lines += design_tables(results, chosen, eligible, _context_text, "ego labels | depth")
     lines += ["", f"Chosen: **{_context_text(chosen).replace(' | ', ', ')}** (larger spread "
+              f"{max(results[chosen]['spread'].values()):.1f}, balanced "
+              f"{results[chosen]['balanced']:.1f} %).", ""]
+    write_report(args.out, lines)
+    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
+    return 0
+
+
+def _gaps_text(key) -> str:
+    fill, depth = key
+    return f"{fill} | {'ego_dep' if depth else 'none'}"
+
+
+def gaps_design(args, seqs, plan, layers, states, starts, t_start) -> int:
+    """``--gaps``: how fully occluded / missing frames are filled x ego depth on the inner
+    CV (round 5; the ego labels as the systems read them)."""
+    variants = {}
+    for fill in GAP_FILLS:
+        tables = {s.id: track_table(s, gap_fill=fill) for s in seqs}
+        variants.update({(fill, depth): (tables, depth) for depth in CONTEXT_DEPTH})
+    results = design_round(args, seqs, plan, layers, states, starts, variants)
+    eligible = [k for k in results if k[0] in ONLINE_GAP_FILLS]
+    chosen = choose_training({k: results[k] for k in eligible})
+    wall = time.perf_counter() - t_start
+    unobserved = sum(int((~s.track_observed[s.start:s.stop]).sum()) for s in seqs)
+    frames = sum(s.n_frames for s in seqs)
+    by_type = {t: sum(int((~s.track_observed[s.start:s.stop]).sum()) for s in seqs
+                      if s.type == t) for t in SEQUENCE_TYPES}
+    typ_frames = {t: sum(s.n_frames for s in seqs if s.type == t) for t in SEQUENCE_TYPES}
+    lines = ["# JAAD: the boxes of occluded frames (inner-CV selection, round 5)", "",
+             f"Command: `.venv/bin/python benchmarks/jaad_diagnostics.py --gaps --setting "
+             f"{args.setting} --jobs {args.jobs} --out {args.out}` ({wall / 60:.1f} min). "
+             f"Machine: {machine_description()}.", "",
+             f"Why this round: {unobserved} of the draw's {frames} sequence frames "
+             f"({100 * unobserved / frames:.1f} %) are unobserved (JAAD occlusion `full`, or "
+             "no box inside the track); per type " + ", ".join(
+                 f"{t} {100 * by_type[t] / max(typ_frames[t], 1):.1f} %"
+                 for t in SEQUENCE_TYPES) + ". The design until this round filled them by "
+             "linear interpolation between the filtered boxes around the gap "
+             "(`gap_fill=\"interpolate\"`), which reads the frame where the pedestrian "
+             "reappears: the motion and depth columns of a gap frame then say where the "
+             "pedestrian will be, which an online system cannot know. Two online fills "
+             "(`pystanfldcrf.features.smooth_track`): `predict`, the Kalman filter's own "
+             "constant-velocity prediction for at most 15 frames (1 s) into the gap, then "
+             "held; `hold`, the last filtered box. Variants: fill x with / without `ego_dep`;"
+             f" the rest is the systems' design (motion {MOTION_METHOD}/{MOTION_ORIENTATION}"
+             f"{' + lateral speeds' if LATERAL_SPEEDS else ''}, ego labels "
+             f"`{jp.EGO_ENCODING}`, filter from the {jp.FILTER_FROM}, sequence weights "
+             f"{JAAD_SEQUENCE_WEIGHTS}, transition prior {JAAD_TRANSITION_SIGMA2:g}). Rule, "
+             f"fixed before the run: {_rule_text()} over the online fills only; the "
+             "`interpolate` rows are the design before this round (round 4's chosen row and "
+             "its no-depth twin), for reference, and cannot be chosen.", "",
+             _design_setup(args, layers, states), ""]
+    lines += design_tables(results, chosen, eligible, _gaps_text, "gap fill | depth")
+    lines += ["", f"Chosen: **{_gaps_text(chosen).replace(' | ', ', ')}** (larger spread "
               f"{max(results[chosen]['spread'].values()):.1f}, balanced "
               f"{results[chosen]['balanced']:.1f} %).", ""]
     write_report(args.out, lines)

@@ -37,7 +37,7 @@ from .motion import (
 )
 from .spatial import SPATIAL_COLUMNS, load_mask, spatial_context
 from .table import FEATURE_GROUPS, FEATURE_SETS, feature_columns, track_features
-from .tracks import interpolate_gaps, smooth_track
+from .tracks import GAP_FILLS, ONLINE_GAP_FILLS, hold_gaps, interpolate_gaps, smooth_track
 
 __all__ = [
     "Camera",
@@ -49,8 +49,10 @@ __all__ = [
     "EGO_ENCODINGS",
     "FEATURE_GROUPS",
     "FEATURE_SETS",
+    "GAP_FILLS",
     "MOTION_COLUMNS",
     "MOTION_METHODS",
+    "ONLINE_GAP_FILLS",
     "ORIENTATIONS",
     "SPATIAL_COLUMNS",
     "SPEED_COLUMNS",
@@ -64,6 +66,7 @@ __all__ = [
     "feature_columns",
     "flow_speed",
     "flow_speeds",
+    "hold_gaps",
     "impute_ego_velocity",
     "interpolate_gaps",
     "lateral_displacement",

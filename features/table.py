@@ -24,7 +24,7 @@ from .depth import DepthLines, depth_from_height
 from .flow import flow_speeds, to_gray
 from .motion import MOTION_COLUMNS, SPEED_COLUMNS, lateral_speeds, motion_features
 from .spatial import SPATIAL_COLUMNS, as_mask, spatial_context
-from .tracks import interpolate_gaps, smooth_track
+from .tracks import check_gap_fill, hold_gaps, interpolate_gaps, smooth_track
 
 logger = logging.getLogger(__name__)
 
@@ -136,6 +136,7 @@ def track_features(
     method: str = "paper",
     orientation: str = "signed",
     smooth: bool = True,
+    gap_fill: str = "interpolate",
     person_height: float = 1.7,
     vehicle_height: float = 1.5,
     hfov_deg: float = DEFAULT_HFOV_DEG,
@@ -151,7 +152,10 @@ def track_features(
     ``feature_columns(name, table.columns)``, names in FEATURE_SETS):
 
     * "mtn" (always): motion features ``mtn_a{0,1,2}_{0..8}`` from the boxes (Kalman-smoothed
-      and gap-filled with :func:`smooth_track` unless ``smooth=False``) and the camera:
+      and gap-filled with :func:`smooth_track` unless ``smooth=False``; unobserved frames
+      by ``gap_fill``: "interpolate" reads the frame where the pedestrian reappears,
+      "predict" and "hold" only earlier frames, see :mod:`~pystanfldcrf.features.tracks`;
+      without smoothing "interpolate" or "hold") and the camera:
       ``camera``, else ``Camera.from_fov(*image_size, hfov_deg)`` (image size from
       ``image_size`` or the frames), else a 1920 x 1080 image with ``hfov_deg`` (warning);
       ``method`` ("paper" by default, "pinhole", "raw" or the scale-free "scaled") and
@@ -187,7 +191,14 @@ def track_features(
     n = np.shape(boxes)[0] if np.ndim(boxes) == 2 else 0
     observed = as_observed(observed, n)
     boxes = as_boxes(boxes, observed=observed)
-    sm = smooth_track(boxes, observed) if smooth else interpolate_gaps(boxes, observed)
+    check_gap_fill(gap_fill)
+    if smooth:
+        sm = smooth_track(boxes, observed, gap_fill=gap_fill)
+    elif gap_fill == "predict":
+        raise ValueError("gap_fill='predict' needs smooth=True (the prediction is the "
+                         "Kalman filter's); use 'hold' or 'interpolate' without smoothing")
+    else:
+        sm = (hold_gaps if gap_fill == "hold" else interpolate_gaps)(boxes, observed)
     size = _infer_size(image_size, frames)
     cam = _resolve_camera(camera, size, hfov_deg)
     if frames is not None:

@@ -12,9 +12,20 @@ pedestrian who changes speed over about a second: a pedestrian 110 px tall (abou
 away at f = 1000 px) accelerating from standing to 1.4 m/s in 1 s at 30 fps changes image
 speed by about 0.1 px/frame^2, 0.1 % of the height.
 
-Frames where the pedestrian is missing or fully occluded (``observed`` False) are filled by
-linear interpolation between the filtered boxes of the surrounding observed frames; frames
-before the first (after the last) observation repeat the first (last) filtered box.
+Frames where the pedestrian is missing or fully occluded (``observed`` False) are filled
+by ``gap_fill`` (:data:`GAP_FILLS`):
+
+- "interpolate" (the default): linear interpolation between the filtered boxes of the
+  observed frames around the gap. It reads the frame where the pedestrian reappears, so a
+  gap frame's box depends on later frames: an offline fill.
+- "predict" (online): the filter's own constant-velocity prediction, for at most
+  ``predict_frames`` frames into the gap, then that box held.
+- "hold" (online): the last filtered box, held through the gap.
+
+The filter itself is the same for every fill (gap frames are prediction steps), so the
+fills differ only in the gap frames. Frames before the first observation repeat the first
+filtered box under every fill (there is nothing earlier to hold); frames after the last
+observation repeat the last filtered box ("interpolate") or are filled like a gap.
 """
 
 from __future__ import annotations
@@ -27,6 +38,10 @@ import numpy as np
 from ._validate import as_boxes, as_observed
 
 logger = logging.getLogger(__name__)
+
+#: how :func:`smooth_track` fills unobserved frames; "predict" and "hold" read no later frame
+GAP_FILLS = ("interpolate", "predict", "hold")
+ONLINE_GAP_FILLS = ("predict", "hold")
 
 
 def interpolate_gaps(boxes, observed) -> np.ndarray:
@@ -52,8 +67,27 @@ def _kalman(n_state: int, n_meas: int, dt: float = 1.0) -> cv2.KalmanFilter:
     return kf
 
 
+def check_gap_fill(gap_fill: str) -> str:
+    if gap_fill not in GAP_FILLS:
+        raise ValueError(f"gap_fill must be one of {GAP_FILLS}, got {gap_fill!r}")
+    return gap_fill
+
+
+def hold_gaps(boxes, observed) -> np.ndarray:
+    """Fill unobserved rows of a (T, 4) box array with the last observed row before them
+    (the first observed row before the first observation): an online gap fill."""
+    observed = as_observed(observed, len(boxes))
+    boxes = as_boxes(boxes, observed=observed)
+    if not observed.any():
+        raise ValueError("observed: no observed frame in the track")
+    last = np.maximum.accumulate(np.where(observed, np.arange(len(boxes)), -1))
+    last[last < 0] = int(np.argmax(observed))
+    return boxes[last].copy()
+
+
 def smooth_track(boxes, observed=None, *, measurement_std: float = 0.03,
-                 process_std: float = 0.002) -> np.ndarray:
+                 process_std: float = 0.002, gap_fill: str = "interpolate",
+                 predict_frames: int = 15) -> np.ndarray:
     """Kalman-filter a pedestrian track and fill its gaps.
 
     Parameters
@@ -61,7 +95,10 @@ def smooth_track(boxes, observed=None, *, measurement_std: float = 0.03,
     boxes : (T, 4) array of [x1, y1, x2, y2] pixel boxes (rows of unobserved frames may be NaN).
     observed : (T,) booleans, True where the pedestrian was seen; default all True.
     measurement_std, process_std : noise levels as fractions of the median box height
-        (see the module docstring).
+        (see the module docstring; scaling every noise level by the same factor leaves the
+        filter's gains, hence its output, unchanged).
+    gap_fill : "interpolate", "predict" or "hold" (module docstring).
+    predict_frames : with "predict", how many frames into a gap the prediction runs.
 
     Returns
     -------
@@ -73,6 +110,9 @@ def smooth_track(boxes, observed=None, *, measurement_std: float = 0.03,
         raise ValueError("observed: no observed frame in the track")
     if measurement_std <= 0 or process_std <= 0:
         raise ValueError("measurement_std and process_std must be positive")
+    check_gap_fill(gap_fill)
+    if int(predict_frames) != predict_frames or predict_frames < 0:
+        raise ValueError(f"predict_frames: expected an integer >= 0, got {predict_frames}")
     meas = np.column_stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2,
                             boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]])
     h_med = float(np.median(meas[observed, 3]))
@@ -88,14 +128,21 @@ def smooth_track(boxes, observed=None, *, measurement_std: float = 0.03,
     kf.errorCovPost = np.diag([r] * 4 + [100.0 * q + r] * 4)
     filtered = np.full((len(boxes), 4), np.nan)
     filtered[first] = meas[first]
+    last_seen = first
     for t in range(first + 1, len(boxes)):
-        kf.predict()
+        pred = kf.predict()  # OpenCV: the prediction becomes the posterior until corrected
         if observed[t]:
             state = kf.correct(meas[t].reshape(4, 1).astype(np.float64))
             filtered[t] = state[:4, 0]
+            last_seen = t
+        elif gap_fill == "predict" and t - last_seen <= predict_frames:
+            filtered[t] = pred[:4, 0]
+        elif gap_fill != "interpolate":
+            filtered[t] = filtered[t - 1]
+    filtered[:first] = filtered[first]
     w = np.maximum(filtered[:, 2], 1e-6)
     h = np.maximum(filtered[:, 3], 1e-6)
     out = np.column_stack([filtered[:, 0] - w / 2, filtered[:, 1] - h / 2,
                            filtered[:, 0] + w / 2, filtered[:, 1] + h / 2])
     logger.debug("smoothed track of %d frames (%d observed)", len(boxes), int(observed.sum()))
-    return interpolate_gaps(out, observed)
+    return interpolate_gaps(out, observed) if gap_fill == "interpolate" else out

@@ -180,3 +180,31 @@ def test_unsmoothed_gaps_per_frame_mask_array_and_nan_depths():
                        depth_on_error="raise")
     clipped = track_features(far, camera=CAM, ego_labels=["stopped"] * T, depth_lines=LINES)
     np.testing.assert_array_equal(clipped["ego_dep"], LINES.depth_range[1])
+
+
+@pytest.mark.parametrize("fill", ["predict", "hold"])
+def test_online_gap_fill_keeps_every_feature_causal(fill):
+    """Under an online gap fill no column of frame t reads a frame after t: moving the
+    pedestrian after an occlusion leaves the motion and ego columns of every frame up to
+    the gap's end as they were; the offline "interpolate" fill changes them."""
+    boxes = ped_boxes(10.0)
+    observed = np.ones(T, bool)
+    observed[8:14] = False
+    boxes[8:14] = np.nan
+    later = boxes.copy()
+    later[14:] += np.array([30.0, 10.0, 30.0, 10.0])
+    cols = MOTION_COLUMNS + ["ego_dep"]
+    kw = dict(camera=CAM, ego_labels=["moving_slow"] * T)
+    for smooth in (True, False) if fill == "hold" else (True,):
+        a, b = (track_features(x, observed, gap_fill=fill, smooth=smooth, **kw)[cols]
+                for x in (boxes, later))
+        np.testing.assert_array_equal(a.iloc[:14].to_numpy(), b.iloc[:14].to_numpy())
+    a, b = (track_features(x, observed, **kw)[cols] for x in (boxes, later))
+    assert not np.allclose(a.iloc[8:14].to_numpy(), b.iloc[8:14].to_numpy())
+
+
+def test_gap_fill_errors_name_the_option():
+    with pytest.raises(ValueError, match="gap_fill must be one of"):
+        track_features(ped_boxes(), camera=CAM, gap_fill="nearest")
+    with pytest.raises(ValueError, match="needs smooth=True"):
+        track_features(ped_boxes(), camera=CAM, gap_fill="predict", smooth=False)

@@ -204,3 +204,17 @@ def test_fingerprint_of_veh_systems_sees_the_ego_encoding(tmp_path, monkeypatch)
     monkeypatch.setattr(P, "EGO_ENCODING", other)
     assert P.system_fingerprint(prep, "fldcrf", "mtn+veh", 0) != before["mtn+veh"]
     assert P.system_fingerprint(prep, "fldcrf", "mtn", 0) == before["mtn"]
+
+
+def test_fingerprint_of_every_system_sees_an_online_gap_fill(tmp_path, monkeypatch):
+    from pystanfldcrf.jaad import protocol as P
+
+    prep = P.prepare_sequences(write_jaad(tmp_path / "J", n_videos=2), "all", False, 0,
+                               cache_dir=tmp_path / "c")
+    monkeypatch.setattr(P, "GAP_FILL", "interpolate")
+    offline = {fs: P.system_fingerprint(prep, "fldcrf", fs, 0) for fs in ("mtn", "mtn+veh")}
+    assert all("gap_fill" not in f.parts["protocol"] for f in offline.values())
+    monkeypatch.setattr(P, "GAP_FILL", "hold")
+    for fs, before in offline.items():
+        after = P.system_fingerprint(prep, "fldcrf", fs, 0)
+        assert after.parts["protocol"]["gap_fill"] == "hold" and after != before

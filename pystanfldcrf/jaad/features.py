@@ -21,6 +21,9 @@ so the motion window has history at the sequence start:
   clip's last speed label at or before the frame, so frame t's context reads frames <= t),
   "velocity" (the nearest one, which may be a later frame: the design before
   reports/jaad/context_design.md) or "actions" (the five actions one-hot, none imputed);
+- boxes of fully occluded or missing frames: :data:`GAP_FILL` (``smooth_track``'s
+  ``gap_fill``; "predict" and "hold" read no later frame, "interpolate" reads the frame
+  where the pedestrian reappears);
 - ``sta`` (beyond the paper): ped_crossing, ped_sign, stop_sign, traffic light one-hot.
 
 History (:data:`FILTER_FROM` = "track"): the online predictors filter from the track's
@@ -59,6 +62,11 @@ JAAD_SYSTEMS: tuple[str, ...] = ("mtn", "mtn+veh", "mtn+veh+sta")
 #: see ``pystanfldcrf.features.ego_context``). "previous" was chosen on the inner CV among
 #: the online-valid ones (reports/jaad/context_design.md); "velocity" was the design before
 EGO_ENCODING = "previous"
+#: how the boxes of fully occluded / missing frames are filled (``smooth_track(gap_fill=)``):
+#: "interpolate" reads the frame where the pedestrian reappears (the design before
+#: reports/jaad/gaps_design.md), "predict" / "hold" read only earlier frames; "predict" was
+#: chosen on the inner CV among the online fills (gaps_design.md)
+GAP_FILL = "predict"
 
 
 def track_ego_labels(seq: JAADSequence, encoding: str) -> list:
@@ -76,12 +84,12 @@ def track_ego_labels(seq: JAADSequence, encoding: str) -> list:
 
 
 def track_table(seq: JAADSequence, method: str | None = None,
-                orientation: str | None = None, ego_encoding: str | None = None
-                ) -> pd.DataFrame:
+                orientation: str | None = None, ego_encoding: str | None = None,
+                gap_fill: str | None = None) -> pd.DataFrame:
     """All feature columns (mtn, ego, sta) of the sequence's whole sampled track; motion
     features by ``method`` / ``orientation`` (default :data:`MOTION_METHOD`,
     :data:`MOTION_ORIENTATION`), ego labels by ``ego_encoding`` (default
-    :data:`EGO_ENCODING`)."""
+    :data:`EGO_ENCODING`), unobserved frames by ``gap_fill`` (default :data:`GAP_FILL`)."""
     from pystanfldcrf.features import track_features
 
     encoding = EGO_ENCODING if ego_encoding is None else ego_encoding
@@ -100,7 +108,8 @@ def track_table(seq: JAADSequence, method: str | None = None,
                           frame_ids=seq.track_frames,
                           method=MOTION_METHOD if method is None else method,
                           orientation=MOTION_ORIENTATION if orientation is None
-                          else orientation)
+                          else orientation,
+                          gap_fill=GAP_FILL if gap_fill is None else gap_fill)
 
 
 def system_columns(feature_set: str, columns, lateral_speeds: bool | None = None

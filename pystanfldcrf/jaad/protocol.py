@@ -27,6 +27,7 @@ from .camera import HFOV_DEG
 from .features import (
     EGO_ENCODING,
     FILTER_FROM,
+    GAP_FILL,
     LATERAL_SPEEDS,
     MOTION_METHOD,
     MOTION_ORIENTATION,
@@ -131,6 +132,8 @@ def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, se
         proto["selection"] = selection
     if "veh" in feature_set.split("+"):  # (records without veh keep their fingerprint)
         proto["ego_encoding"] = EGO_ENCODING
+    if GAP_FILL != "interpolate":  # (records of the offline fill keep their fingerprint)
+        proto["gap_fill"] = GAP_FILL
     return fingerprint(version=__version__, sequence_ids=[s.id for s in prep.sequences],
                        protocol=proto, model=model, feature_set=feature_set,
                        feature_columns=cols)
@@ -158,6 +161,7 @@ def protocol_description(prep: PreparedSequences, models, systems, seed: int, jo
                             "lateral_speeds": LATERAL_SPEEDS},
         "filter_from": FILTER_FROM,
         "ego_encoding": EGO_ENCODING,
+        "gap_fill": GAP_FILL,
         "fldcrf_family": default_family_kwargs("fldcrf"),
         "frames": sum(s.n_frames for s in prep.sequences),
         "rules": {"min_run_s": rules.MIN_RUN_S, "min_history": rules.MIN_HISTORY,

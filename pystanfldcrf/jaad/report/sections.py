@@ -15,6 +15,7 @@ from .. import rules
 from ..features import (
     EGO_ENCODING,
     FILTER_FROM,
+    GAP_FILL,
     LATERAL_SPEEDS,
     MOTION_METHOD,
     MOTION_ORIENTATION,
@@ -265,6 +266,15 @@ def motion_features() -> list[str]:
             "[context_design.md](context_design.md) and "
             "[context_by_age.md](context_by_age.md)."), ""]
           if EGO_ENCODING == "previous" else []),
+        *([("Occluded frames read online: JAAD marks a pedestrian fully occluded (or gives "
+            "no box) in 12.5 % of the paper draw's sequence frames. The systems give such a "
+            "frame the Kalman filter's own constant-velocity prediction, for at most 1 s "
+            "into the gap, then that box held (`GAP_FILL = \"predict\"`); the design "
+            "before interpolated between the boxes around the gap, which reads the frame "
+            "where the pedestrian reappears: the motion and depth columns of a gap frame "
+            "said where the pedestrian would be. Chosen on the inner cross-validation among "
+            "the online fills: see [gaps_design.md](gaps_design.md)."), ""]
+          if GAP_FILL == "predict" else []),
         ]
 
 
