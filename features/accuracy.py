@@ -32,7 +32,7 @@ from .camera import Camera
 from .depth import DepthLines
 from .flow import flow_speeds
 from .motion import lateral_displacement, motion_features
-from .tracks import smooth_track
+from .tracks import GAP_FILLS, smooth_track
 
 logger = logging.getLogger(__name__)
 
@@ -117,9 +117,11 @@ def depth_study() -> list[tuple[float, float]]:
 
 
 def kalman_study(n_tracks: int = 200, seed: int = 2) -> dict:
-    """RMSE (px) of noisy and smoothed boxes against the truth; gap-frame error."""
+    """RMSE (fractions of the box height) of noisy and smoothed boxes against the truth;
+    gap-frame error of each gap fill (``smooth_track(gap_fill=...)``)."""
     rng = np.random.default_rng(seed)
-    raw, sm_err, gap = [], [], []
+    raw, sm_err = [], []
+    gap: dict[str, list] = {f: [] for f in GAP_FILLS}
     for _ in range(n_tracks):
         T = 90
         t = np.arange(T, dtype=float)
@@ -133,14 +135,16 @@ def kalman_study(n_tracks: int = 200, seed: int = 2) -> dict:
         obs = np.ones(T, bool)
         start = int(rng.integers(20, 70))
         obs[start:start + int(rng.integers(3, 15))] = False
-        out = smooth_track(noisy, obs)
+        out = {f: smooth_track(noisy, obs, gap_fill=f) for f in GAP_FILLS}
         keep = obs.copy()
         keep[:10] = False
         raw.append(((noisy - truth)[keep] / h[keep, None]).ravel())
-        sm_err.append(((out - truth)[keep] / h[keep, None]).ravel())
-        gap.append(((out - truth)[~obs] / h[~obs, None]).ravel())
-    return {k: float(np.sqrt(np.mean(np.concatenate(v) ** 2)))
-            for k, v in (("noisy", raw), ("smoothed", sm_err), ("gap frames", gap))}
+        sm_err.append(((out["interpolate"] - truth)[keep] / h[keep, None]).ravel())
+        for f in GAP_FILLS:
+            gap[f].append(((out[f] - truth)[~obs] / h[~obs, None]).ravel())
+    rows = [("noisy", raw), ("smoothed", sm_err)] + [(f"gap frames, {f}", gap[f])
+                                                     for f in GAP_FILLS]
+    return {k: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for k, v in rows}
 
 
 def flow_study(seed: int = 3) -> list[tuple[int, float]]:
@@ -207,8 +211,13 @@ def report() -> str:
               "## 4. Kalman smoothing and gap filling", "",
               "200 tracks of 90 frames, box noise 3% of the height, one gap of 3-14 frames; "
               "RMSE in fractions of the box height (frames 10+):", "",
-              "| noisy | smoothed | gap frames (interpolated) |", "|---|---|---|",
-              f"| {k['noisy']:.4f} | {k['smoothed']:.4f} | {k['gap frames']:.4f} |", "",
+              "| noisy | smoothed | " + " | ".join(f"gap frames ({f})" for f in GAP_FILLS)
+              + " |", "|---|---|" + "---|" * len(GAP_FILLS),
+              f"| {k['noisy']:.4f} | {k['smoothed']:.4f} | " + " | ".join(
+                  f"{k[f'gap frames, {f}']:.4f}" for f in GAP_FILLS) + " |", "",
+              "`interpolate` reads the frame after the gap (offline); `predict` (the "
+              "filter's constant-velocity prediction) and `hold` (the last filtered box) read "
+              "only earlier frames (online).", "",
               "## 5. Optical-flow speed proxy", "",
               "512x288 frames, textured 110x50 rectangle on a static textured background; mean "
               "Farneback flow magnitude inside the (shrunk) rectangle box:", "",
