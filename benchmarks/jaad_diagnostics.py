@@ -138,12 +138,14 @@ def vname(method: str, orientation: str, transition: float | None = None) -> str
 
 
 def track_tables(seq, method: str, orientation: str, smooth: bool = True) -> pd.DataFrame:
-    """The motion-feature variants of the first three rounds, with their ego labels
-    (``velocity``: the encoding of those rounds, so their reports repeat as committed)."""
+    """The motion-feature variants of the first three rounds, with their ego labels and gap
+    fill (``velocity``, ``interpolate``: those rounds' design, so their reports repeat as
+    committed)."""
     cam = approximate_camera(*seq.image_size)
     return track_features(seq.track_boxes, seq.track_observed, camera=cam,
                           ego_labels=list(seq.track_ego), frame_ids=seq.track_frames,
-                          method=method, orientation=orientation, smooth=smooth)
+                          method=method, orientation=orientation, smooth=smooth,
+                          gap_fill="interpolate")
 
 
 def variant_features(tab: pd.DataFrame, seq, inputs: str = "mtn+veh",

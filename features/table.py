@@ -136,7 +136,7 @@ def track_features(
     method: str = "paper",
     orientation: str = "signed",
     smooth: bool = True,
-    gap_fill: str = "interpolate",
+    gap_fill: str | None = None,
     person_height: float = 1.7,
     vehicle_height: float = 1.5,
     hfov_deg: float = DEFAULT_HFOV_DEG,
@@ -153,9 +153,9 @@ def track_features(
 
     * "mtn" (always): motion features ``mtn_a{0,1,2}_{0..8}`` from the boxes (Kalman-smoothed
       and gap-filled with :func:`smooth_track` unless ``smooth=False``; unobserved frames
-      by ``gap_fill``: "interpolate" reads the frame where the pedestrian reappears,
-      "predict" and "hold" only earlier frames, see :mod:`~pystanfldcrf.features.tracks`;
-      without smoothing "interpolate" or "hold") and the camera:
+      by ``gap_fill``: "predict" (the default with smoothing) and "hold" (the default
+      without) read only earlier frames, "interpolate" reads the frame where the pedestrian
+      reappears, see :mod:`~pystanfldcrf.features.tracks`) and the camera:
       ``camera``, else ``Camera.from_fov(*image_size, hfov_deg)`` (image size from
       ``image_size`` or the frames), else a 1920 x 1080 image with ``hfov_deg`` (warning);
       ``method`` ("paper" by default, "pinhole", "raw" or the scale-free "scaled") and
@@ -191,7 +191,8 @@ def track_features(
     n = np.shape(boxes)[0] if np.ndim(boxes) == 2 else 0
     observed = as_observed(observed, n)
     boxes = as_boxes(boxes, observed=observed)
-    check_gap_fill(gap_fill)
+    gap_fill = check_gap_fill(("predict" if smooth else "hold") if gap_fill is None
+                              else gap_fill)
     if smooth:
         sm = smooth_track(boxes, observed, gap_fill=gap_fill)
     elif gap_fill == "predict":

@@ -15,11 +15,11 @@ speed by about 0.1 px/frame^2, 0.1 % of the height.
 Frames where the pedestrian is missing or fully occluded (``observed`` False) are filled
 by ``gap_fill`` (:data:`GAP_FILLS`):
 
-- "interpolate" (the default): linear interpolation between the filtered boxes of the
-  observed frames around the gap. It reads the frame where the pedestrian reappears, so a
-  gap frame's box depends on later frames: an offline fill.
-- "predict" (online): the filter's own constant-velocity prediction, for at most
-  ``predict_frames`` frames into the gap, then that box held.
+- "predict" (the default, online): the filter's own constant-velocity prediction, for at
+  most ``predict_frames`` frames into the gap, then that box held.
+- "interpolate": linear interpolation between the filtered boxes of the observed frames
+  around the gap. It reads the frame where the pedestrian reappears, so a gap frame's box
+  depends on later frames: an offline fill (the only one before gap fills existed).
 - "hold" (online): the last filtered box, held through the gap.
 
 The filter itself is the same for every fill (gap frames are prediction steps), so the
@@ -86,7 +86,7 @@ def hold_gaps(boxes, observed) -> np.ndarray:
 
 
 def smooth_track(boxes, observed=None, *, measurement_std: float = 0.03,
-                 process_std: float = 0.002, gap_fill: str = "interpolate",
+                 process_std: float = 0.002, gap_fill: str = "predict",
                  predict_frames: int = 15) -> np.ndarray:
     """Kalman-filter a pedestrian track and fill its gaps.
 
@@ -97,7 +97,7 @@ def smooth_track(boxes, observed=None, *, measurement_std: float = 0.03,
     measurement_std, process_std : noise levels as fractions of the median box height
         (see the module docstring; scaling every noise level by the same factor leaves the
         filter's gains, hence its output, unchanged).
-    gap_fill : "interpolate", "predict" or "hold" (module docstring).
+    gap_fill : "predict" (default), "hold" or "interpolate" (module docstring).
     predict_frames : with "predict", how many frames into a gap the prediction runs.
 
     Returns

@@ -164,9 +164,13 @@ def test_unsmoothed_gaps_per_frame_mask_array_and_nan_depths():
     boxes[4:6] = np.nan
     masks = np.zeros((T, 240, 320), bool)
     masks[10:, 150:, :] = True
-    table = track_features(boxes, observed, camera=CAM, smooth=False, road_masks=masks)
+    table = track_features(boxes, observed, camera=CAM, smooth=False, road_masks=masks,
+                           gap_fill="interpolate")
     np.testing.assert_allclose(table.loc[4, ["x1", "y1", "x2", "y2"]].to_numpy(float),
                                (2 * boxes[3] + boxes[6]) / 3)
+    held = track_features(boxes, observed, camera=CAM, smooth=False)  # default: online
+    np.testing.assert_array_equal(held.loc[[4, 5], ["x1", "y1", "x2", "y2"]].to_numpy(float),
+                                  boxes[[3, 3]])
     assert table["spa_below"].tolist() == [0] * 10 + [1] * 10
     far = ped_boxes(10.0)
     far[:, 3] = 121.0  # feet just under the horizon: beyond the calibrated range
@@ -199,7 +203,8 @@ def test_online_gap_fill_keeps_every_feature_causal(fill):
         a, b = (track_features(x, observed, gap_fill=fill, smooth=smooth, **kw)[cols]
                 for x in (boxes, later))
         np.testing.assert_array_equal(a.iloc[:14].to_numpy(), b.iloc[:14].to_numpy())
-    a, b = (track_features(x, observed, **kw)[cols] for x in (boxes, later))
+    a, b = (track_features(x, observed, gap_fill="interpolate", **kw)[cols]
+            for x in (boxes, later))
     assert not np.allclose(a.iloc[8:14].to_numpy(), b.iloc[8:14].to_numpy())
 
 

@@ -21,7 +21,7 @@ def test_smoothing_reduces_noise_and_fills_gaps():
     observed[20:30] = False
     observed[50:53] = False
     noisy[~observed] = np.nan
-    out = smooth_track(noisy, observed)
+    out = smooth_track(noisy, observed, gap_fill="interpolate")
     assert out.shape == truth.shape and np.isfinite(out).all()
     obs = observed.copy()
     obs[:10] = False  # filter burn-in
@@ -40,7 +40,7 @@ def test_leading_and_trailing_gaps_hold_the_nearest_box():
     truth = true_track(20)
     observed = np.ones(20, bool)
     observed[:3] = observed[-2:] = False
-    out = smooth_track(truth, observed)
+    out = smooth_track(truth, observed, gap_fill="interpolate")
     np.testing.assert_allclose(out[0], out[3])
     np.testing.assert_allclose(out[-1], out[-3])
 
@@ -98,7 +98,8 @@ def test_online_gap_fills_read_no_later_frame(fill):
     later[32:] += np.array([40.0, -15.0, 40.0, -15.0])  # the pedestrian reappears elsewhere
     moved = smooth_track(later, observed, gap_fill=fill)
     np.testing.assert_array_equal(base[:32], moved[:32])
-    interp = smooth_track(noisy, observed), smooth_track(later, observed)
+    interp = (smooth_track(noisy, observed, gap_fill="interpolate"),
+              smooth_track(later, observed, gap_fill="interpolate"))
     assert np.abs(interp[0][20:32] - interp[1][20:32]).max() > 5.0  # offline: it does
 
 
@@ -141,6 +142,12 @@ def test_hold_gaps_without_smoothing():
     np.testing.assert_array_equal(out[3], boxes[2])
     lead = hold_gaps(boxes[[1, 2]], [False, True])
     np.testing.assert_array_equal(lead[0], boxes[2])
+
+
+def test_the_default_gap_fill_is_the_online_prediction():
+    _, noisy, observed = gappy_track()
+    np.testing.assert_array_equal(smooth_track(noisy, observed),
+                                  smooth_track(noisy, observed, gap_fill="predict"))
 
 
 def test_bad_gap_fill_is_rejected():

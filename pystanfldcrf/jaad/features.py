@@ -5,7 +5,8 @@ Boxes are placed in the world through the approximate camera of :mod:`.camera`.
 Features are computed on the whole sampled track (15 fps) and then cut to the sequence,
 so the motion window has history at the sequence start:
 
-- ``mtn``: the 27 motion features from the boxes (Kalman-smoothed, gaps interpolated),
+- ``mtn``: the 27 motion features from the boxes (Kalman-filtered, gaps filled by
+  :data:`GAP_FILL`),
   by default with :data:`MOTION_METHOD` and :data:`MOTION_ORIENTATION` (the scale-free,
   heading-oriented construction of :mod:`pystanfldcrf.features.motion`, chosen on the
   inner cross-validation of the outer training parts, see reports/jaad/diagnostics.md;

@@ -4,9 +4,9 @@ Every rule, in order (constants are module attributes so that reports quote them
 
 1. Tracks: only behaviour-annotated pedestrians (``label == "pedestrian"``, ids ending in
    "b"). A track covers its first to last annotated frame; frames missing inside that
-   range (12 tracks have gaps) are *unobserved*: no box (the feature code interpolates),
-   tags carried forward from the last annotated frame. Frames with ``occlusion == "full"``
-   are also unobserved.
+   range (12 tracks have gaps) are *unobserved*: no box (the feature code fills them,
+   ``jaad.features.GAP_FILL``), tags carried forward from the last annotated frame. Frames
+   with ``occlusion == "full"`` are also unobserved.
 2. Flicker smoothing (native frame rate, separately for ``action`` and ``cross``): a run
    of equal tags shorter than :data:`MIN_RUN_S` seconds (0.25 s = 8 frames at 30 fps,
    15 at 59.94 fps) is absorbed into the preceding run (the first run of a track into the

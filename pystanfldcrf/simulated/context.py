@@ -56,6 +56,10 @@ from ..simulate import CameraView, road_direction
 #: (the paper's model, which places vehicles 10-20 % too near between the lines at 40 and
 #: 80 m and beyond 80 m hardly at all: reports/simulated/diagnostics.md)
 DEPTH_MODEL = "projective"
+#: how the pedestrian's missed / occluded boxes are filled (``smooth_track(gap_fill=)``):
+#: "interpolate", the fill of the committed simulator report (it reads the frame where the
+#: pedestrian is detected again; an online fill would need the report rerun)
+GAP_FILL = "interpolate"
 #: frames of a track's history whose positions give its velocity (least-squares slope)
 VELOCITY_FRAMES = 8
 #: a track needs this many frames before its velocity (and direction) counts
@@ -105,7 +109,7 @@ def camera_vehicle_offsets(view: CameraView, fps: float = 15.0) -> CameraOffsets
                          "need them (simulate_scene(..., render=True))")
     lines = depth_lines(view.depth_lines)
     direction = road_direction(view.camera)
-    ped = smooth_track(view.ped_boxes, view.ped_observed)
+    ped = smooth_track(view.ped_boxes, view.ped_observed, gap_fill=GAP_FILL)
     ped_depth = np.atleast_1d(lines.box_depth(ped, on_error="clip"))
     per_frame = [view.vehicles_at(t) for t in range(len(ped))]
     stacked = np.concatenate([b.reshape(-1, 4) for b in per_frame])

@@ -35,7 +35,7 @@ import pandas as pd
 from ..features import Camera, track_features
 from ..features.context import APPROACHING_COLUMNS, VEHICLE_COLUMNS
 from ..simulate import CAMERA_NAMES, RoadLayout, Scene, SimulationConfig, simulate_scene
-from .context import camera_vehicle_offsets, merged_vehicle_context, time_to_arrival
+from .context import GAP_FILL, camera_vehicle_offsets, merged_vehicle_context, time_to_arrival
 
 #: the camera whose detections give the pedestrian's motion and spatial features
 PEDESTRIAN_CAMERA = 0
@@ -57,7 +57,7 @@ def scene_features(scene: Scene) -> pd.DataFrame:
     cam = view.camera
     table = track_features(view.ped_boxes, view.ped_observed,
                            camera=Camera(cam.fx, cam.fy, cam.cx, cam.cy),
-                           road_masks=view.road_mask)
+                           road_masks=view.road_mask, gap_fill=GAP_FILL)
     per_camera = [camera_vehicle_offsets(v, scene.fps) for v in scene.views]
     merged = merged_vehicle_context(per_camera)
     for j, c in enumerate(VEHICLE_COLUMNS):

@@ -142,7 +142,7 @@ def sequence_rules() -> list[str]:
     return [
         "Rules (from `pystanfldcrf/jaad/rules.py`, where each is documented in full):", "",
         "- behaviour pedestrians only; gaps and fully occluded frames are unobserved "
-        "(boxes interpolated by the feature code);",
+        f"(their boxes filled by the feature code: `GAP_FILL = \"{GAP_FILL}\"`, below);",
         f"- flicker smoothing: tag runs shorter than {rules.MIN_RUN_S} s are absorbed "
         "into the preceding run;",
         "- types by the lateral motion states (JAAD's `action` walking / standing runs) "
