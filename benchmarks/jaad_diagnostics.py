@@ -906,9 +906,10 @@ def context_columns(tab: pd.DataFrame, depth: bool) -> list[str]:
     return cols if depth else [c for c in cols if c != "ego_dep"]
 
 
-def _context_text(key) -> str:
-    encoding, depth = key
-    return f"{encoding} | {'ego_dep' if depth else 'none'}"
+def _choice_depth_text(key) -> str:
+    """Table cells of a (choice, ego depth kept) variant key."""
+    choice, depth = key
+    return f"{choice} | {'ego_dep' if depth else 'none'}"
 
 
 def design_round(args, seqs, plan, layers, states, starts, variants) -> dict:
@@ -958,6 +959,18 @@ def design_tables(results: dict, chosen, eligible, text, heads: str) -> list[str
     return lines
 
 
+def finish_round(args, lines: list[str], results: dict, chosen, eligible, heads: str,
+                 wall: float) -> int:
+    """Append a (choice, depth) round's tables and choice to ``lines``; write the report."""
+    lines = lines + design_tables(results, chosen, eligible, _choice_depth_text, heads)
+    lines += ["", f"Chosen: **{_choice_depth_text(chosen).replace(' | ', ', ')}** (larger "
+              f"spread {max(results[chosen]['spread'].values()):.1f}, balanced "
+              f"{results[chosen]['balanced']:.1f} %).", ""]
+    write_report(args.out, lines)
+    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
+    return 0
+
+
 def _design_setup(args, layers, states) -> str:
     return (f"FLDCRF {layers}/{states}, mtn+veh, the paper draw (seed {jp.DESIGN_SEED}) and "
             "folds of `pystanfldcrf reproduce jaad`; balanced accuracy and spreads as in "
@@ -1005,18 +1018,7 @@ def context_design(args, seqs, plan, layers, states, starts, t_start) -> int:
              f"fixed before the run: {_rule_text()} over the online-valid variants only; the "
              "`velocity` rows are the design before this round, for reference, and cannot "
              "be chosen.", "", _design_setup(args, layers, states), ""]
-    lines += design_tables(results, chosen, eligible, _context_text, "ego labels | depth")
-    lines += ["", f"Chosen: **{_context_text(chosen).replace(' | ', ', ')}** (larger spread "
-              f"{max(results[chosen]['spread'].values()):.1f}, balanced "
-              f"{results[chosen]['balanced']:.1f} %).", ""]
-    write_report(args.out, lines)
-    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
-    return 0
-
-
-def _gaps_text(key) -> str:
-    fill, depth = key
-    return f"{fill} | {'ego_dep' if depth else 'none'}"
+    return finish_round(args, lines, results, chosen, eligible, "ego labels | depth", wall)
 
 
 def gaps_design(args, seqs, plan, layers, states, starts, t_start) -> int:
@@ -1059,13 +1061,7 @@ def gaps_design(args, seqs, plan, layers, states, starts, t_start) -> int:
              "`interpolate` rows are the design before this round (round 4's chosen row and "
              "its no-depth twin), for reference, and cannot be chosen.", "",
              _design_setup(args, layers, states), ""]
-    lines += design_tables(results, chosen, eligible, _gaps_text, "gap fill | depth")
-    lines += ["", f"Chosen: **{_gaps_text(chosen).replace(' | ', ', ')}** (larger spread "
-              f"{max(results[chosen]['spread'].values()):.1f}, balanced "
-              f"{results[chosen]['balanced']:.1f} %).", ""]
-    write_report(args.out, lines)
-    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
-    return 0
+    return finish_round(args, lines, results, chosen, eligible, "gap fill | depth", wall)
 
 
 if __name__ == "__main__":

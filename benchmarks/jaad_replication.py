@@ -27,7 +27,9 @@ its own.
 Each system's record (outer-test predictions) is kept under ``--records`` (default
 ``.cache/jaad_replication``, not committed), so an interrupted run resumes where it
 stopped; ``replication.json`` beside the report keeps the per-run figures the report is
-made from.
+made from, each with the design it was made with: runs of an earlier design are dropped when
+the script next writes it (and the JAAD README's notice ignores them), so a report never
+mixes two designs.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ from pystanfldcrf.jaad.report.analysis import (
     track_age_accuracy,
 )
 from pystanfldcrf.jaad.report.paper import paper_row
+from pystanfldcrf.jaad.report.replication import current_runs
 from pystanfldcrf.machine import machine_description
 
 logger = logging.getLogger("jaad_replication")
@@ -102,7 +105,8 @@ def run_one(mode: str, seed: int, jobs: int, cache: Path, data, progress,
     prep = protocol.prepare_sequences(data, mode=mode, seed=seed, quick=quick)
     out = cache / (run_key(mode, seed) + ("-quick" if quick else ""))
     starts = {s.id: int(s.start) for s in prep.sequences}
-    run = {"mode": mode, "seed": seed, "counts": prep.counts,
+    run = {"mode": mode, "seed": seed, "design": protocol.system_design(),
+           "counts": prep.counts,
            "frames": int(sum(s.n_frames for s in prep.sequences)),
            "ids": sorted(s.id for s in prep.sequences), "systems": {}}
     for fs in systems:
@@ -284,6 +288,17 @@ def _range(values: list[float]) -> str:
     return f"{min(values):+.1f} .. {max(values):+.1f}"
 
 
+def design_text(design: dict) -> str:
+    motion = design["motion_features"]
+    family = design["fldcrf_family"]
+    return (f"motion {motion['method']}/{motion['orientation']}"
+            f"{' + lateral speeds' if motion['lateral_speeds'] else ''}, filter from the "
+            f"{design['filter_from']}, ego labels `{design['ego_encoding']}`, gap fill "
+            f"`{design['gap_fill']}`, FLDCRF transition prior "
+            f"{family['sigma2']['transition']:g}, sequence weights "
+            f"`{family['sequence_weights']}`")
+
+
 def report(runs: dict, command: str, committed: Path, quick: bool = False) -> list[str]:
     lines = ["# JAAD: the committed design on other draws and folds", "",
              *(["**Quick smoke run (reduced protocol and sequences): not the report.**", ""]
@@ -298,6 +313,8 @@ def report(runs: dict, command: str, committed: Path, quick: bool = False) -> li
              "and the fits) or the sequences (`all`: every eligible one) differ. The seeds "
              "and runs were fixed before any of them ran; every run is listed; nothing was "
              "chosen from them. The committed report (seed 0) stays the issue's measurement.",
+             "", "Design of every run (`pystanfldcrf.jaad.protocol.system_design()`; runs of "
+             "an earlier design are left out): " + design_text(protocol.system_design()) + ".",
              "", *spread_section(runs), *windows_section(runs), *balanced_section(runs),
              *static_section(runs)]
     check = committed_check(runs, committed)
@@ -332,7 +349,9 @@ def main(argv: list[str] | None = None) -> int:
 
     plan = [("paper", s) for s in seeds] + ([("all", 0)] if args.all else [])
     store = args.out.with_suffix(".json")
-    runs = json.loads(store.read_text())["runs"] if store.exists() else {}
+    # runs of an earlier design are dropped, so the report never mixes two designs
+    runs = (current_runs(json.loads(store.read_text())["runs"], protocol.system_design())
+            if store.exists() else {})
     given = argv if argv is not None else sys.argv[1:]
     command = " ".join([".venv/bin/python benchmarks/jaad_replication.py", *given])
     t0 = time.perf_counter()

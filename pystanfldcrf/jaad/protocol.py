@@ -139,6 +139,15 @@ def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, se
                        feature_columns=cols)
 
 
+def system_design() -> dict:
+    """The JAAD systems' design choices (features, filter start, ego labels, gap fill, FLDCRF
+    training), as the report and the replication record them."""
+    return {"motion_features": {"method": MOTION_METHOD, "orientation": MOTION_ORIENTATION,
+                                "lateral_speeds": LATERAL_SPEEDS},
+            "filter_from": FILTER_FROM, "ego_encoding": EGO_ENCODING, "gap_fill": GAP_FILL,
+            "fldcrf_family": default_family_kwargs("fldcrf")}
+
+
 def protocol_description(prep: PreparedSequences, models, systems, seed: int, jobs: int,
                          command: str, selection: str = "mt") -> dict:
     proto = QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL
@@ -157,12 +166,7 @@ def protocol_description(prep: PreparedSequences, models, systems, seed: int, jo
         "models": list(models), "feature_sets": {m: list(s) for m, s in systems.items()},
         "camera": f"approximate pinhole, principal point at the image centre, hfov "
                   f"{HFOV_DEG:g} deg",
-        "motion_features": {"method": MOTION_METHOD, "orientation": MOTION_ORIENTATION,
-                            "lateral_speeds": LATERAL_SPEEDS},
-        "filter_from": FILTER_FROM,
-        "ego_encoding": EGO_ENCODING,
-        "gap_fill": GAP_FILL,
-        "fldcrf_family": default_family_kwargs("fldcrf"),
+        **system_design(),
         "frames": sum(s.n_frames for s in prep.sequences),
         "rules": {"min_run_s": rules.MIN_RUN_S, "min_history": rules.MIN_HISTORY,
                   "feature_window": rules.FEATURE_WINDOW,

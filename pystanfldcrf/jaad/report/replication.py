@@ -2,10 +2,12 @@
 
 ``benchmarks/jaad_replication.py`` reruns the committed design on other seeds and writes
 ``replication.json`` beside the report (schema: ``{"command": str, "runs": {key: {"mode":
-"paper" | "all", "seed": int, "context_gain": {"balanced": float, ...}, "systems": {name:
-{"spread": {type: float | None}, "balanced": {window: float | None}}}}}}``). When that file
+"paper" | "all", "seed": int, "design": dict, "context_gain": {"balanced": float, ...},
+"systems": {name: {"spread": {type: float | None}, "balanced": {window: float |
+None}}}}}}``). When that file
 is in the report's folder, :func:`replication_section` summarises it at the top of the
-README, so a reader sees at once how far the report's own numbers are typical.
+README, so a reader sees at once how far the report's own numbers are typical. Only runs of
+the report's own design (``design``, ``jaad.protocol.system_design()``) count.
 """
 
 from __future__ import annotations
@@ -25,9 +27,19 @@ SYSTEM = "FLDCRF-mtn+veh"
 WINDOW = "2-0"
 
 
-def load_replication(out: str | os.PathLike) -> dict | None:
-    """``out/replication.json`` as a dict; None when absent, or (with a warning naming the
-    file) when it cannot be read or lacks the runs."""
+def current_runs(runs: dict, design: dict) -> dict:
+    """The runs made with ``design``; the others (an earlier design's, or without one) are
+    dropped and logged, so one summary never mixes two designs."""
+    keep = {k: r for k, r in runs.items() if r.get("design") == design}
+    for k in sorted(runs.keys() - keep.keys()):
+        logger.info("replication run %s: made with another design; left out", k)
+    return keep
+
+
+def load_replication(out: str | os.PathLike, design: dict | None = None) -> dict | None:
+    """``out/replication.json`` as a dict, with only the runs of ``design`` when given
+    (:func:`current_runs`); None when absent, or (with a warning naming the file) when it
+    cannot be read or lacks the runs."""
     path = Path(out) / REPLICATION_FILE
     if not path.exists():
         return None
@@ -42,6 +54,8 @@ def load_replication(out: str | os.PathLike) -> dict | None:
         logger.warning("%s: not a replication record (%s: %s); the README leaves it out",
                        path, type(exc).__name__, exc)
         return None
+    if design is not None:
+        data = dict(data, runs=current_runs(data["runs"], design))
     return data
 
 
