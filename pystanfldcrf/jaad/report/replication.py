@@ -121,7 +121,8 @@ def replication_section(data: dict | None, seed: int, ids: list[str] | None = No
     if design_seed is not None and seed == design_seed:
         lines.append(f"- this draw (seed {seed}) is the one on whose inner cross-validation "
                      "the design was chosen ([training_design.md](training_design.md), "
-                     "[context_design.md](context_design.md)), so its outer test is not a "
+                     "[context_design.md](context_design.md), [gaps_design.md]"
+                     "(gaps_design.md)), so its outer test is not a "
                      "fresh draw's; the other draws' ranges are the fairer reading.")
     return lines + [""]
 
