@@ -145,7 +145,7 @@ def track_tables(seq, method: str, orientation: str, smooth: bool = True) -> pd.
     return track_features(seq.track_boxes, seq.track_observed, camera=cam,
                           ego_labels=list(seq.track_ego), frame_ids=seq.track_frames,
                           method=method, orientation=orientation, smooth=smooth,
-                          gap_fill="interpolate")
+                          ego_encoding="velocity", gap_fill="interpolate")
 
 
 def variant_features(tab: pd.DataFrame, seq, inputs: str = "mtn+veh",

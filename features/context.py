@@ -153,14 +153,14 @@ def ego_actions_one_hot(ego_labels) -> np.ndarray:
     return out
 
 
-def ego_context(ego_labels, ped_depths, encoding: str = "velocity"
+def ego_context(ego_labels, ped_depths, encoding: str = "previous"
                 ) -> tuple[np.ndarray, np.ndarray]:
-    """JAAD-style context: (ego_dep (T,), one-hot (T, K)). ``encoding`` "velocity" (the
-    default): K = 3 over stopped, moving_slow, moving_fast, acceleration and unlabelled
-    frames imputed from the nearest labelled frame (:func:`impute_ego_velocity`; that frame
-    may be a later one); "previous": the same from the last labelled frame at or before
-    (all zero before the first); "actions": K = 5 over EGO_ACTIONS as annotated
-    (:func:`ego_actions_one_hot`)."""
+    """JAAD-style context: (ego_dep (T,), one-hot (T, K)). ``encoding`` "previous" (the
+    default, online): K = 3 over stopped, moving_slow, moving_fast, acceleration and
+    unlabelled frames imputed from the last labelled frame at or before (all zero before
+    the first; :func:`impute_ego_velocity`); "velocity": the same from the nearest labelled
+    frame, which may be a later one (offline); "actions": K = 5 over EGO_ACTIONS as
+    annotated (:func:`ego_actions_one_hot`)."""
     if encoding not in EGO_ENCODINGS:
         raise ValueError(f"ego_encoding must be one of {EGO_ENCODINGS}, got {encoding!r}")
     labels = list(ego_labels)

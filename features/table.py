@@ -129,7 +129,7 @@ def track_features(
     depth_lines: DepthLines | None = None,
     ped_depths=None,
     ego_labels: Sequence | None = None,
-    ego_encoding: str = "velocity",
+    ego_encoding: str = "previous",
     traffic=None,
     frame_ids=None,
     tau: int = 10,
@@ -173,10 +173,10 @@ def track_features(
       ``person_height`` / ``vehicle_height`` and the camera.
     * "veh", JAAD style: ``ego_labels`` (one ego-vehicle action label per frame) ->
       ``ego_dep, ego_vel_stopped, ego_vel_moving_slow, ego_vel_moving_fast`` with
-      ``ego_encoding="velocity"`` (acceleration frames imputed from the nearest speed label,
-      which may be a later frame) or ``"previous"`` (from the last speed label at or before
-      the frame: online-valid), or ``ego_dep, ego_act_<action>`` for the five JAAD actions
-      as annotated with ``ego_encoding="actions"`` (online-valid); the
+      ``ego_encoding="previous"`` (the default: acceleration frames take the last speed
+      label at or before the frame, online-valid) or ``"velocity"`` (the nearest speed
+      label, which may be a later frame: offline), or ``ego_dep, ego_act_<action>`` for the
+      five JAAD actions as annotated with ``ego_encoding="actions"`` (online-valid); the
       pedestrian's depth is ``ped_depths`` if given, else from ``depth_lines``, else from the
       box height.
     * "sta": ``traffic`` (mapping / DataFrame of per-frame ``ped_crossing, ped_sign,

@@ -50,10 +50,19 @@ def test_ego_velocity_imputation():
     codes = [2, 3, 3, 3, 0, 4, 4, 1]  # JAAD's integer codes of the same labels
     assert impute_ego_velocity(codes) == impute_ego_velocity(labels)
     assert impute_ego_velocity([float(c) for c in codes]) == impute_ego_velocity(labels)
-    dep, vel = ego_context(labels, np.arange(8.0))
+    dep, vel = ego_context(labels, np.arange(8.0), "velocity")
     np.testing.assert_array_equal(dep, np.arange(8.0))
     np.testing.assert_array_equal(vel.sum(axis=1), 1)
     np.testing.assert_array_equal(vel.argmax(axis=1), [2, 2, 2, 0, 0, 0, 1, 1])
+
+
+def test_the_default_ego_encoding_is_the_online_one():
+    labels = ["moving_fast", "decelerating", "decelerating", "stopped"]
+    _, default = ego_context(labels, np.arange(4.0))
+    _, prev = ego_context(labels, np.arange(4.0), "previous")
+    np.testing.assert_array_equal(default, prev)
+    # frame 2 is nearer the later stop: only the offline reading would say "stopped" there
+    np.testing.assert_array_equal(default.argmax(axis=1), [2, 2, 2, 0])
 
 
 def test_ego_context_bad_input():

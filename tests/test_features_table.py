@@ -126,7 +126,13 @@ def test_jaad_style_inputs_give_ego_and_static_context():
     # depth from box height with the assumed camera: fy * 1.7 / h
     h = table["y2"] - table["y1"]
     np.testing.assert_allclose(table["ego_dep"], cam.fy * 1.7 / h)
-    assert table["ego_vel_moving_fast"].iloc[:9].all() and table["ego_vel_stopped"].iloc[9:].all()
+    # the default reads the last speed label at or before each frame (online) ...
+    assert table["ego_vel_moving_fast"].iloc[:12].all() and table["ego_vel_stopped"].iloc[12:].all()
+    # ... the offline "velocity" the nearest one, which for frames 9-11 is the later stop
+    nearest = track_features(boxes, observed, camera=cam, ego_labels=ego,
+                             ego_encoding="velocity")
+    assert nearest["ego_vel_moving_fast"].iloc[:9].all()
+    assert nearest["ego_vel_stopped"].iloc[9:].all()
     assert table["tl_green"].tolist() == [0] * 10 + [1] * 10
     with pytest.raises(ValueError, match="ego_labels"):
         track_features(boxes, observed, ego_labels=ego[:-1])
