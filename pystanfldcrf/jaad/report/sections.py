@@ -60,7 +60,7 @@ def markdown(prep: PreparedSequences, protocol: dict, systems: dict, seq_figs: l
                                  [x.id for x in prep.sequences], DESIGN_SEED)
     lines = (title(prep, protocol, systems, wall_seconds) + notice + sequence_counts(prep)
              + sequence_rules() + named_sequences(prep, scored) + ego_labels(prep)
-             + motion_features() + protocol_text(protocol)
+             + motion_features(prep) + protocol_text(protocol)
              + window_groups(systems, references) + overall(systems, references)
              + goal(systems, references) + track_age(prep, scored) + stopping_lead(systems)
              + differences(scored) + per_type(systems) + curves(seq_figs, failed)
@@ -214,8 +214,10 @@ def ego_labels(prep) -> list[str]:
     return lines + [""]
 
 
-def motion_features() -> list[str]:
+def motion_features(prep) -> list[str]:
     """The systems' motion features, FLDCRF prior and sequence weights, and why."""
+    frames = sum(s.n_frames for s in prep.sequences)
+    hidden = sum(int((~s.track_observed[s.start:s.stop]).sum()) for s in prep.sequences)
     return [
         "## Motion features", "",
         f"The JAAD systems use motion features `method=\"{MOTION_METHOD}\", "
@@ -267,7 +269,8 @@ def motion_features() -> list[str]:
             "[context_by_age.md](context_by_age.md)."), ""]
           if EGO_ENCODING == "previous" else []),
         *([("Occluded frames read online: JAAD marks a pedestrian fully occluded (or gives "
-            "no box) in 12.5 % of the paper draw's sequence frames. The systems give such a "
+            f"no box) in {100 * hidden / max(frames, 1):.1f} % of this draw's sequence frames. "
+            "The systems give such a "
             "frame the Kalman filter's own constant-velocity prediction, for at most 1 s "
             "into the gap, then that box held (`GAP_FILL = \"predict\"`); the design "
             "before interpolated between the boxes around the gap, which reads the frame "
