@@ -218,3 +218,59 @@ def test_fingerprint_of_every_system_sees_an_online_gap_fill(tmp_path, monkeypat
     for fs, before in offline.items():
         after = P.system_fingerprint(prep, "fldcrf", fs, 0)
         assert after.parts["protocol"]["gap_fill"] == "hold" and after != before
+
+
+def _late_sighted_clip(root, lead: int):
+    """One crossing track of 150 native frames whose first ``lead`` frames are annotated
+    but fully occluded (boxes placed far off, where the pedestrian is not)."""
+    from test_jaad_loader import pedestrian_track
+
+    n, ev = 150, 90
+    t = np.arange(n)
+    xs = np.where(t < lead, 1500.0, 300 + 6.0 * t)
+    occ = ["full" if i < lead else "none" for i in t]
+    xml = pedestrian_track("0_1_1b", list(t), xs, ["walking"] * n,
+                           [N if i < ev else C for i in t], occlusion=occ)
+    write_video(root, "video_0001", n, [xml], [{"id": "0_1_1b"}], ["moving_slow"] * n)
+
+
+def test_a_track_starts_at_its_first_observed_frame(tmp_path):
+    """Rule 1: frames before the first sighting are not part of the track (an online system
+    has not seen the pedestrian; the features would repeat a later box); the rule before
+    ("annotated") kept them as unobserved frames."""
+    from pystanfldcrf.jaad.features import track_table
+
+    _late_sighted_clip(tmp_path / "J", lead=30)
+    ann = load_jaad(tmp_path / "J", cache_dir=tmp_path / "c")
+    new, counts = R.build_sequences(ann)
+    old, old_counts = R.build_sequences(ann, track_start="annotated")
+    (s,), (o,) = new, old
+    assert counts["late_tracks"] == 1 and old_counts["late_tracks"] == 0
+    assert s.track_frames[0] == 30 and s.track_observed.all()
+    assert o.track_frames[0] == 0 and not o.track_observed[:15].any()
+    assert s.info["event_native_frame"] == o.info["event_native_frame"] == 90
+    # the first sequence frame has a full window of sighted boxes: its motion columns equal
+    # those of the same clip annotated from the first sighting on
+    _late_sighted_clip(tmp_path / "K", lead=0)
+    (k,) = [q for q in R.build_sequences(load_jaad(tmp_path / "K", cache_dir=tmp_path / "d"))[0]
+            if q.type == "crossing"]
+    frames = k.track_frames >= 30
+    ref = track_table(k).loc[frames].reset_index(drop=True)
+    got = track_table(s).reset_index(drop=True)
+    assert len(got) == len(ref)
+    # the Kalman filter starts at the sighting in s, 15 sampled frames earlier in k; the
+    # fits agree once its start has faded, and the old rule's zeros never do
+    late = slice(s.start + 20, None)
+    np.testing.assert_allclose(got["mtn_a0_0"].to_numpy()[late], ref["mtn_a0_0"].to_numpy()[late],
+                               atol=0.05 * np.abs(ref["mtn_a0_0"].to_numpy()[late]).max())
+    old_tab = track_table(o)
+    first_seq = old_tab["mtn_a0_0"].to_numpy()[o.start]
+    assert abs(first_seq) < 1e-6 < abs(got["mtn_a0_0"].to_numpy()[s.start])
+    with pytest.raises(ValueError, match="track_start must be one of"):
+        R.build_sequences(ann, track_start="first")
+
+
+def test_a_track_never_observed_gives_no_sequence(tmp_path):
+    _late_sighted_clip(tmp_path / "J", lead=150)
+    seqs, counts = R.build_sequences(load_jaad(tmp_path / "J", cache_dir=tmp_path / "c"))
+    assert seqs == [] and counts["tracks"] == 1

@@ -134,17 +134,20 @@ def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, se
         proto["ego_encoding"] = EGO_ENCODING
     if GAP_FILL != "interpolate":  # (records of the offline fill keep their fingerprint)
         proto["gap_fill"] = GAP_FILL
+    if rules.TRACK_START != "annotated":  # (records of the rule before keep theirs)
+        proto["track_start"] = rules.TRACK_START
     return fingerprint(version=__version__, sequence_ids=[s.id for s in prep.sequences],
                        protocol=proto, model=model, feature_set=feature_set,
                        feature_columns=cols)
 
 
 def system_design() -> dict:
-    """The JAAD systems' design choices (features, filter start, ego labels, gap fill, FLDCRF
-    training), as the report and the replication record them."""
+    """The JAAD systems' design choices (features, filter start, ego labels, gap fill, track
+    start, FLDCRF training), as the report and the replication record them."""
     return {"motion_features": {"method": MOTION_METHOD, "orientation": MOTION_ORIENTATION,
                                 "lateral_speeds": LATERAL_SPEEDS},
             "filter_from": FILTER_FROM, "ego_encoding": EGO_ENCODING, "gap_fill": GAP_FILL,
+            "track_start": rules.TRACK_START,
             "fldcrf_family": default_family_kwargs("fldcrf")}
 
 

@@ -3,10 +3,15 @@
 Every rule, in order (constants are module attributes so that reports quote them):
 
 1. Tracks: only behaviour-annotated pedestrians (``label == "pedestrian"``, ids ending in
-   "b"). A track covers its first to last annotated frame; frames missing inside that
-   range (12 tracks have gaps) are *unobserved*: no box (the feature code fills them,
+   "b"). A track covers its first *observed* frame (a box with ``occlusion`` other than
+   ``"full"``; :data:`TRACK_START`) to its last annotated frame: an online system cannot
+   track a pedestrian it has not seen yet, and the frames before the first sighting would
+   have to repeat a later box. Frames missing inside that range (12 tracks have gaps) are
+   *unobserved*: no box (the feature code fills them from earlier frames,
    ``jaad.features.GAP_FILL``), tags carried forward from the last annotated frame. Frames
-   with ``occlusion == "full"`` are also unobserved.
+   with ``occlusion == "full"`` are also unobserved. A track with no observed frame gives
+   no sequence. (``TRACK_START = "annotated"``, the rule before, starts at the first
+   annotated frame, fully occluded or not.)
 2. Flicker smoothing (native frame rate, separately for ``action`` and ``cross``): a run
    of equal tags shorter than :data:`MIN_RUN_S` seconds (0.25 s = 8 frames at 30 fps,
    15 at 59.94 fps) is absorbed into the preceding run (the first run of a track into the
@@ -83,6 +88,11 @@ MIN_HISTORY = FEATURE_WINDOW - 1  # sampled track frames before a sequence's fir
 PRED_AHEAD = 20   # 1.33 s at 15 fps
 CRITICAL_TTR_S = 3.0
 PERSON_HEIGHT_M = 1.7
+#: where a track starts: "observed" (its first frame with a box that is not fully occluded:
+#: online) or "annotated" (its first annotated frame, the rule before: the frames up to the
+#: first sighting then repeat the first observed box, a later frame's)
+TRACK_START = "observed"
+TRACK_STARTS = ("observed", "annotated")
 EGO_SPEED_MPS = {"stopped": 0.0, "moving_slow": 4.0, "moving_fast": 10.0}
 PAPER_COUNTS = {"crossing": 45, "stopping": 20, "starting": 40, "standing": 15}
 #: the JAAD sequences the paper names (its failed cases), by the paper's JAAD 1.0 id:
@@ -280,20 +290,31 @@ def crop(event: int, seg_start: int, seg_stop: int, min_history: int = MIN_HISTO
 
 def _track_table(boxes: pd.DataFrame, first: int, last: int) -> pd.DataFrame:
     t = boxes.set_index("frame").reindex(range(first, last + 1))
-    present = t["x1"].notna()
-    t["observed"] = present & (t["occlusion"] != "full")
+    t["observed"] = _observed(t)
     for c in ("action", "cross"):
         t[c] = t[c].ffill().bfill()
     t.loc[~t["observed"], ["x1", "y1", "x2", "y2"]] = np.nan
     return t
 
 
-def build_sequences(ann: JAADAnnotations, camera_fy=None) -> tuple[list[JAADSequence], dict]:
-    """Every eligible sequence (rules 1-5) and the candidate / eligible counts per type.
+def _observed(boxes: pd.DataFrame) -> pd.Series:
+    """Per annotated frame: a box that is not fully occluded."""
+    return boxes["x1"].notna() & (boxes["occlusion"] != "full")
+
+
+def build_sequences(ann: JAADAnnotations, camera_fy=None, track_start: str | None = None
+                    ) -> tuple[list[JAADSequence], dict]:
+    """Every eligible sequence (rules 1-5) and the candidate / eligible counts per type
+    (and ``counts["late_tracks"]``: tracks whose first annotated frame is not observed,
+    cut to their first observed one).
 
     camera_fy: callable (width, height) -> focal length in pixels for rule 5 (default: the
-    approximate camera of :mod:`.camera`).
+    approximate camera of :mod:`.camera`). track_start: rule 1's start of a track
+    (default :data:`TRACK_START`).
     """
+    track_start = TRACK_START if track_start is None else track_start
+    if track_start not in TRACK_STARTS:
+        raise ValueError(f"track_start must be one of {TRACK_STARTS}, got {track_start!r}")
     if camera_fy is None:
         def camera_fy(w, h):
             return approximate_camera(w, h).fy
@@ -308,10 +329,18 @@ def build_sequences(ann: JAADAnnotations, camera_fy=None) -> tuple[list[JAADSequ
     traf = {v: g.set_index("frame") for v, g in ann.traffic.groupby("video")}
     beh = ann.boxes[ann.boxes["label"] == "pedestrian"]
     counts = {"candidates": dict.fromkeys(SEQUENCE_TYPES, 0),
-              "eligible": dict.fromkeys(SEQUENCE_TYPES, 0), "tracks": 0}
+              "eligible": dict.fromkeys(SEQUENCE_TYPES, 0), "tracks": 0, "late_tracks": 0}
     out: list[JAADSequence] = []
     for (video, track), g in beh.groupby(["video", "track"], sort=True):
         counts["tracks"] += 1
+        if track_start == "observed":
+            seen = _observed(g)
+            if not seen.any():
+                continue
+            first_seen = int(g.loc[seen, "frame"].min())
+            if first_seen > int(g["frame"].min()):
+                counts["late_tracks"] += 1
+                g = g[g["frame"] >= first_seen]
         vinfo = videos.loc[video]
         fps = float(vinfo["fps"])
         step = 4 if fps > 45 else 2
@@ -358,6 +387,8 @@ def build_sequences(ann: JAADAnnotations, camera_fy=None) -> tuple[list[JAADSequ
                 native_fps=fps, info={"event_native_frame": int(keep[ev_s]),
                                       "motion_direction": direction.get((video, track))},
                 track_ego_actions=acts, track_ego_previous=prev))
+    logger.info("%d of %d tracks start fully occluded or without a box: cut to their first "
+                "observed frame", counts["late_tracks"], counts["tracks"])
     return out, counts
 
 
