@@ -5,7 +5,10 @@ Run:  .venv/bin/python benchmarks/jaad_diagnostics.py [--jaad PATH] [--setting 1
 
 Not the protocol: one fixed FLDCRF setting (default 1/1, the one the nested CV selects in
 nearly every fold) on the sequences and folds of `pystanfldcrf reproduce jaad` (paper
-draw, seed 0), for variants of the motion features (all with the JAAD vehicle context,
+draw, seed 0) as they were when the rounds were run: ``--track-start annotated`` (the
+default here) keeps JAAD rule 1 as it was then, tracks from their first annotated frame;
+the systems now start them at the first observed one, which changes the draw (``rules``),
+for variants of the motion features (all with the JAAD vehicle context,
 the paper's final system mtn+veh):
 
 - lateral displacement ``paper`` (appendix B), ``pinhole`` (exact removal of depth motion
@@ -122,6 +125,7 @@ from pystanfldcrf.jaad.features import (
 from pystanfldcrf.jaad.protocol import JAAD_SEQUENCE_WEIGHTS, JAAD_TRANSITION_SIGMA2
 from pystanfldcrf.jaad.report import analysis as ja
 from pystanfldcrf.jaad.report import tables as jt
+from pystanfldcrf.jaad.rules import TRACK_STARTS
 from pystanfldcrf.machine import machine_description
 
 FEATURES = [("paper", "signed"), ("pinhole", "signed"), ("scaled", "signed"),
@@ -352,6 +356,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gaps", action="store_true",
                     help="only the gap-fill selection (occluded frames' boxes x depth, inner "
                          "CV), to --out")
+    ap.add_argument("--track-start", choices=TRACK_STARTS, default="annotated",
+                    help="rule 1's start of a track (default 'annotated': the rule every "
+                         "committed page of this script was made with, before the systems' "
+                         "'observed'; see reports/jaad/NOTES.md)")
     args = ap.parse_args(argv)
     if args.out is None:   # each mode its own report, so none overwrites diagnostics.md
         mode = next((m for m in MODE_REPORTS if getattr(args, m)), None)
@@ -359,7 +367,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     layers, states = (int(v) for v in args.setting.split("/"))
     t_start = time.perf_counter()
-    prep = jp.prepare_sequences(args.jaad, "paper", False, jp.DESIGN_SEED)
+    prep = jp.prepare_sequences(args.jaad, "paper", False, jp.DESIGN_SEED,
+                                track_start=args.track_start)
     seqs = prep.sequences
     starts = {s.id: int(s.start) for s in seqs}
     plan = nested_folds([s.video for s in seqs], [s.type for s in seqs], 5, 4, jp.DESIGN_SEED)
@@ -712,7 +721,7 @@ def context_rows(df: pd.DataFrame, key: str, values) -> list[str]:
 
 def context_drift(args, seqs, t_start) -> int:
     """``--context-drift``: the vehicle-context columns by track age (no fitting)."""
-    prep_all = jp.prepare_sequences(args.jaad, "all", False, 0)
+    prep_all = jp.prepare_sequences(args.jaad, "all", False, 0, track_start=args.track_start)
     header = ["| frames | " + " | ".join(ja.AGE_BINS) + " | rho depth-age | rho stopped-age |",
               "|" + "---|" * (len(ja.AGE_BINS) + 3)]
     lines = ["# JAAD vehicle context by track age (no fitting)", "",
@@ -973,9 +982,11 @@ def finish_round(args, lines: list[str], results: dict, chosen, eligible, heads:
 
 def _design_setup(args, layers, states) -> str:
     return (f"FLDCRF {layers}/{states}, mtn+veh, the paper draw (seed {jp.DESIGN_SEED}) and "
-            "folds of `pystanfldcrf reproduce jaad`; balanced accuracy and spreads as in "
-            "training_design.md (inner validation parts of the 5 outer training parts; "
-            "outer test parts not used).")
+            "folds of `pystanfldcrf reproduce jaad`"
+            + (" with tracks from their first annotated frame (rule 1 as it was then)"
+               if args.track_start == "annotated" else "")
+            + "; balanced accuracy and spreads as in training_design.md (inner validation "
+            "parts of the 5 outer training parts; outer test parts not used).")
 
 
 def _rule_text() -> str:

@@ -64,14 +64,16 @@ class PreparedSequences:
     quick: bool
     root: str
     tables: dict = field(default_factory=dict)
+    late_tracks: int = 0  # tracks cut to their first observed frame (rule 1)
 
 
 def prepare_sequences(data=None, mode: str = "paper", quick: bool = False, seed: int = 0,
-                      cache_dir=None) -> PreparedSequences:
+                      cache_dir=None, track_start: str | None = None) -> PreparedSequences:
     """Load JAAD, build every eligible sequence, draw the used ones (``--sequences``); in
-    quick mode a further seeded draw of at most QUICK_PROTOCOL["per_type"] per type."""
+    quick mode a further seeded draw of at most QUICK_PROTOCOL["per_type"] per type.
+    ``track_start``: rule 1's (default ``rules.TRACK_START``)."""
     ann = load_jaad(data, cache_dir=cache_dir)
-    seqs, counts = rules.build_sequences(ann)
+    seqs, counts = rules.build_sequences(ann, track_start=track_start)
     used = rules.select_sequences(seqs, mode, seed)
     if quick:
         rng = np.random.default_rng(seed + 7)
@@ -84,7 +86,8 @@ def prepare_sequences(data=None, mode: str = "paper", quick: bool = False, seed:
     if not used:
         raise ValueError(f"no eligible sequence in {ann.root}")
     return PreparedSequences(used, rules.type_counts(used), counts["eligible"],
-                             counts["candidates"], counts["tracks"], mode, quick, str(ann.root))
+                             counts["candidates"], counts["tracks"], mode, quick, str(ann.root),
+                             late_tracks=counts["late_tracks"])
 
 
 def run_system(prep: PreparedSequences, model: str, feature_set: str, *, jobs: int = 1,
@@ -176,6 +179,7 @@ def protocol_description(prep: PreparedSequences, models, systems, seed: int, jo
                   "critical_ttr_s": rules.CRITICAL_TTR_S,
                   "ego_speed_mps": rules.EGO_SPEED_MPS, "paper_counts": rules.PAPER_COUNTS},
         "eligible": prep.eligible, "candidates": prep.candidates, "tracks": prep.n_tracks,
+        "track_start": rules.TRACK_START, "late_tracks": prep.late_tracks,
         "machine": machine_description(),
         "date_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"),
     }

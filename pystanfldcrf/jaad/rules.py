@@ -305,7 +305,7 @@ def _observed(boxes: pd.DataFrame) -> pd.Series:
 def build_sequences(ann: JAADAnnotations, camera_fy=None, track_start: str | None = None
                     ) -> tuple[list[JAADSequence], dict]:
     """Every eligible sequence (rules 1-5) and the candidate / eligible counts per type
-    (and ``counts["late_tracks"]``: tracks whose first annotated frame is not observed,
+    (and ``counts["late_tracks"]``: tracks whose first annotated frame is fully occluded,
     cut to their first observed one).
 
     camera_fy: callable (width, height) -> focal length in pixels for rule 5 (default: the
@@ -387,7 +387,7 @@ def build_sequences(ann: JAADAnnotations, camera_fy=None, track_start: str | Non
                 native_fps=fps, info={"event_native_frame": int(keep[ev_s]),
                                       "motion_direction": direction.get((video, track))},
                 track_ego_actions=acts, track_ego_previous=prev))
-    logger.info("%d of %d tracks start fully occluded or without a box: cut to their first "
+    logger.info("%d of %d tracks start fully occluded: cut to their first "
                 "observed frame", counts["late_tracks"], counts["tracks"])
     return out, counts
 

@@ -141,7 +141,10 @@ def sequence_rules() -> list[str]:
     """The selection rules in brief (:mod:`..rules` documents them in full)."""
     return [
         "Rules (from `pystanfldcrf/jaad/rules.py`, where each is documented in full):", "",
-        "- behaviour pedestrians only; gaps and fully occluded frames are unobserved "
+        "- behaviour pedestrians only; "
+        + ("a track starts at its first observed frame (box not fully occluded) and ends "
+           "at its last annotated one; " if rules.TRACK_START == "observed" else "")
+        + "gaps and fully occluded frames are unobserved "
         f"(their boxes filled by the feature code: `GAP_FILL = \"{GAP_FILL}\"`, below);",
         f"- flicker smoothing: tag runs shorter than {rules.MIN_RUN_S} s are absorbed "
         "into the preceding run;",
@@ -278,6 +281,15 @@ def motion_features(prep) -> list[str]:
             "said where the pedestrian would be. Chosen on the inner cross-validation among "
             "the online fills: see [gaps_design.md](gaps_design.md)."), ""]
           if GAP_FILL == "predict" else []),
+        *([(f"Tracks start at the first sighting: {prep.late_tracks} of the {prep.n_tracks} "
+            "behaviour tracks begin with annotated frames marked fully occluded. "
+            "The rule before started a track at its first annotated frame, and the boxes "
+            "of those frames repeated the first observed one, a later frame's (motion "
+            "windows reaching into them read a pedestrian standing still); now the track, "
+            "its track age and its first feature window start at the first observed frame "
+            "(`jaad.rules.TRACK_START = \"observed\"`). A rule of what is online, not a "
+            "choice among alternatives: no selection was run for it."), ""]
+          if rules.TRACK_START == "observed" and prep.late_tracks else []),
         ]
 
 
