@@ -1,0 +1,176 @@
+"""How much a frame tells: JAAD's walking / standing evidence by pedestrian size and track age.
+
+Run:  .venv/bin/python benchmarks/jaad_evidence.py [--jaad PATH] [--report reports/jaad]
+          [--out reports/jaad/evidence_by_size.md]
+
+No fitting, nothing chosen. The committed report's FLDCRF systems grow more accurate on
+crossing and standing pedestrians as a track ages. Two explanations are confounded,
+because JAAD's car approaches every pedestrian it records, so a track's box grows with its
+age: the filter gaining confidence from the frames it has watched, or each frame telling
+more because the pedestrian is nearer (a box of 50 px carries the same annotation jitter
+in body heights as 4 px on one of 200 px). This script separates them as far as the draw
+allows, on the sequences of ``pystanfldcrf reproduce jaad`` (paper draw, seed 0, the
+systems' rules and features):
+
+1. *Per-frame evidence* (features only): the systems' lateral speed (mean of the 9 |a0|,
+   body heights per frame) of crossing against standing frames, per bin of filtered box
+   height and per bin of track age: medians and the AUC (the probability that a random
+   crossing frame moves faster than a random standing one; 0.5 = no evidence).
+2. *Outer-test accuracy by size within age* (the committed records of
+   ``--report``/systems, read only): crossing and standing accuracy per track-age bin and
+   box-height bin, for FLDCRF-(mtn) and FLDCRF-(mtn+veh).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pystanfldcrf import atomic
+from pystanfldcrf.evaluation import aligned_table, records
+from pystanfldcrf.features import SPEED_COLUMNS
+from pystanfldcrf.jaad import protocol as jp
+from pystanfldcrf.jaad.features import track_table
+from pystanfldcrf.jaad.report.analysis import AGE_BINS, AGE_MIN_FRAMES
+from pystanfldcrf.machine import machine_description
+
+#: filtered box height bins (px)
+HEIGHTS = [0, 100, 200, np.inf]
+HEIGHT_LABELS = ["<100", "100-200", ">=200"]
+TYPES = ("crossing", "standing")
+SYSTEMS = ("mtn", "mtn+veh")
+
+
+def auc(pos: np.ndarray, neg: np.ndarray) -> float:
+    """P(a random ``pos`` value > a random ``neg`` one), ties counting one half (the
+    Mann-Whitney statistic over n_pos * n_neg); NaN if either is empty."""
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    ranks = pd.Series(np.concatenate([pos, neg])).rank().to_numpy()
+    u = ranks[:len(pos)].sum() - len(pos) * (len(pos) + 1) / 2
+    return float(u / (len(pos) * len(neg)))
+
+
+def evidence_frames(seqs, tables: dict) -> pd.DataFrame:
+    """One row per sequence frame: seq, frame (index in the sequence), type, age bin,
+    height bin, filtered box height (px) and lateral speed (mean of the 9 |a0|)."""
+    rows = []
+    for s in seqs:
+        tab = tables[s.id].iloc[s.start:s.stop]
+        h = (tab["y2"] - tab["y1"]).to_numpy(float)
+        age = np.arange(s.start, s.stop)
+        rows.append(pd.DataFrame({
+            "seq": s.id, "frame": np.arange(s.n_frames), "type": s.type,
+            "age_bin": np.minimum(age // 10, len(AGE_BINS) - 1),
+            "height": h, "speed": tab[SPEED_COLUMNS].to_numpy(float).mean(axis=1)}))
+    df = pd.concat(rows, ignore_index=True)
+    df["height_bin"] = pd.cut(df["height"], HEIGHTS, labels=False, right=False)
+    return df
+
+
+def evidence_rows(df: pd.DataFrame, key: str, labels) -> list[str]:
+    """Per bin of ``key``: frames, median height and speed of crossing / standing frames,
+    and the AUC of the speed."""
+    lines = []
+    for b, label in enumerate(labels):
+        sub = df[df[key] == b]
+        c, s = (sub[sub["type"] == t] for t in TYPES)
+        if c.empty and s.empty:
+            continue
+        area = auc(c["speed"].to_numpy(), s["speed"].to_numpy())
+        lines.append(
+            f"| {label} | {len(c)} / {len(s)} | {c['height'].median():.0f} / "
+            f"{s['height'].median():.0f} | {c['speed'].median():.3f} / "
+            f"{s['speed'].median():.3f} | {area:.2f} |")
+    return lines
+
+
+def accuracy_rows(df: pd.DataFrame, name: str) -> list[str]:
+    """Accuracy (%) of crossing and standing frames per height bin (rows) and age bin
+    (columns), frames in parentheses; cells under 30 frames in italics."""
+    lines = []
+    for typ in TYPES:
+        for b, label in enumerate(HEIGHT_LABELS):
+            sub = df[(df["type"] == typ) & (df["height_bin"] == b)]
+            if sub.empty:
+                continue
+            cells = []
+            for a in range(len(AGE_BINS)):
+                cell = sub[sub["age_bin"] == a]
+                if cell.empty:
+                    cells.append("-")
+                    continue
+                text = f"{100 * cell['correct'].mean():.0f} ({len(cell)})"
+                cells.append(text if len(cell) >= AGE_MIN_FRAMES else f"*{text}*")
+            lines.append(f"| {name} | {typ} | {label} | " + " | ".join(cells)
+                         + f" | {100 * sub['correct'].mean():.0f} ({len(sub)}) |")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
+    ap.add_argument("--report", type=Path, default=Path("reports/jaad"),
+                    help="folder of the committed report's systems/ records")
+    ap.add_argument("--out", type=Path, default=Path("reports/jaad/evidence_by_size.md"))
+    args = ap.parse_args(argv)
+    logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
+    t0 = time.perf_counter()
+    prep = jp.prepare_sequences(args.jaad, "paper", False, jp.DESIGN_SEED)
+    tables = {s.id: track_table(s) for s in prep.sequences}
+    df = evidence_frames(prep.sequences, tables)
+    head = ("| bin | frames crossing / standing | median box height (px) | median lateral "
+            "speed (body heights / frame) | AUC speed, crossing vs standing |")
+    lines = ["# JAAD: how much a frame tells, by pedestrian size and track age", "",
+             f"Command: `.venv/bin/python benchmarks/jaad_evidence.py --out {args.out}`. "
+             f"Machine: {machine_description()}.", "",
+             "No fitting, nothing chosen (module docstring of `benchmarks/jaad_evidence.py`). "
+             "Sequences of `pystanfldcrf reproduce jaad` (paper draw, seed 0), the systems' "
+             "features; crossing and standing frames only (no change of motion state).", "",
+             "## 1. Per-frame evidence: lateral speed of crossing against standing frames", "",
+             "By track age (sampled frames since the track's first frame):", "", head,
+             "|---|---|---|---|---|", *evidence_rows(df, "age_bin", AGE_BINS), "",
+             "By filtered box height:", "", head, "|---|---|---|---|---|",
+             *evidence_rows(df, "height_bin", HEIGHT_LABELS), "",
+             "Within one height bin, by track age (AUC only; frames crossing / standing):", "",
+             "| box height | " + " | ".join(AGE_BINS) + " |",
+             "|" + "---|" * (len(AGE_BINS) + 1)]
+    for b, label in enumerate(HEIGHT_LABELS):
+        cells = []
+        for a in range(len(AGE_BINS)):
+            sub = df[(df["height_bin"] == b) & (df["age_bin"] == a)]
+            c, s = (sub.loc[sub["type"] == t, "speed"].to_numpy() for t in TYPES)
+            cells.append("-" if min(len(c), len(s)) == 0 else
+                         f"{auc(c, s):.2f} ({len(c)} / {len(s)})")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines += ["", "## 2. Outer-test accuracy by box height within track age", "",
+              f"The committed records of {args.report}/systems (read only). Accuracy (%) "
+              "per cell, frames in parentheses, cells under "
+              f"{AGE_MIN_FRAMES} frames in italics; last column: the height bin over all "
+              "ages.", "",
+              "| system | type | box height | " + " | ".join(AGE_BINS) + " | all ages |",
+              "|" + "---|" * (len(AGE_BINS) + 4)]
+    for fs in SYSTEMS:
+        name = f"FLDCRF-{fs}"
+        got = records.load_record(args.report, name,
+                                  jp.system_fingerprint(prep, "fldcrf", fs, jp.DESIGN_SEED))
+        if got is None:
+            print(f"no record of {name} under {args.report}: run `pystanfldcrf reproduce "
+                  "jaad` first", file=sys.stderr)
+            return 2
+        table = aligned_table(got[1])[["seq", "frame", "correct"]]
+        lines += accuracy_rows(df.merge(table, on=["seq", "frame"], how="inner"), name)
+    lines += ["", f"({(time.perf_counter() - t0) / 60:.1f} min)", ""]
+    atomic.write_text(args.out, "\n".join(lines))
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
