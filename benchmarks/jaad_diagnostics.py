@@ -356,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gaps", action="store_true",
                     help="only the gap-fill selection (occluded frames' boxes x depth, inner "
                          "CV), to --out")
-    ap.add_argument("--track-start", choices=TRACK_STARTS, default="annotated",
+    ap.add_argument("--track-start", choices=TRACK_STARTS, default=jp.DESIGN_TRACK_START,
                     help="rule 1's start of a track (default 'annotated': the rule every "
                          "committed page of this script was made with, before the systems' "
                          "'observed'; see reports/jaad/NOTES.md)")

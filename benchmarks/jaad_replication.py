@@ -242,8 +242,12 @@ def balanced_section(runs: dict) -> list[str]:
         bal = {r["seed"]: r["systems"][MAIN]["balanced"]["2-0"] for r in paper_runs}
         other = [v for k, v in bal.items() if k != DESIGN_SEED]
         if DESIGN_SEED in bal and other:
-            lines += ["", f"- seed {DESIGN_SEED} (the committed report's draw, whose inner CV "
-                          f"chose the design) is above {sum(bal[DESIGN_SEED] > v for v in other)}"
+            whose = ("whose inner CV chose the design" if protocol.rules.TRACK_START
+                     == protocol.DESIGN_TRACK_START else "most of whose sequences were in "
+                     "the draw whose inner CV chose the design, under the rules of that time: "
+                     "the README says how many")
+            lines += ["", f"- seed {DESIGN_SEED} (the committed report's draw, {whose}) is "
+                          f"above {sum(bal[DESIGN_SEED] > v for v in other)}"
                           f" of the {len(other)} other draws on balanced 2-0 s; the others "
                           f"average {np.mean(other):.1f} %, {sum(v <= 50.0 for v in other)} of "
                           "them at or below the constant predictors' 50 %."]

@@ -45,6 +45,11 @@ def test_notice_states_this_draw_against_the_other_draws_ranges():
     assert "this draw (seed 0) is the one on whose inner cross-validation" in chosen_here
     assert "design was chosen" not in "\n".join(replication_section(_data(), seed=1,
                                                                      design_seed=0))
+    # a rule changed since the design was chosen: the draw of that time held "a" and "x"
+    moved = "\n".join(replication_section(_data(), seed=0, ids=["a", "b"], design_seed=0,
+                                          design_ids=["x", "a"]))
+    assert "shares 1 of its 2 sequences with the draw on whose inner" in moved
+    assert "is the one on whose" not in moved
 
 
 def test_notice_is_left_out_for_a_report_of_other_sequences(caplog):

@@ -220,7 +220,7 @@ def test_fingerprint_of_every_system_sees_an_online_gap_fill(tmp_path, monkeypat
         assert after.parts["protocol"]["gap_fill"] == "hold" and after != before
 
 
-def _late_sighted_clip(root, lead: int):
+def _late_sighted_clip(root, lead: int, video: str = "video_0001"):
     """One crossing track of 150 native frames whose first ``lead`` frames are annotated
     but fully occluded (boxes placed far off, where the pedestrian is not)."""
     from test_jaad_loader import pedestrian_track
@@ -231,7 +231,7 @@ def _late_sighted_clip(root, lead: int):
     occ = ["full" if i < lead else "none" for i in t]
     xml = pedestrian_track("0_1_1b", list(t), xs, ["walking"] * n,
                            [N if i < ev else C for i in t], occlusion=occ)
-    write_video(root, "video_0001", n, [xml], [{"id": "0_1_1b"}], ["moving_slow"] * n)
+    write_video(root, video, n, [xml], [{"id": "0_1_1b"}], ["moving_slow"] * n)
 
 
 def test_a_track_starts_at_its_first_observed_frame(tmp_path):
@@ -274,3 +274,18 @@ def test_a_track_never_observed_gives_no_sequence(tmp_path):
     _late_sighted_clip(tmp_path / "J", lead=150)
     seqs, counts = R.build_sequences(load_jaad(tmp_path / "J", cache_dir=tmp_path / "c"))
     assert seqs == [] and counts["tracks"] == 1
+
+
+def test_design_draw_ids_is_the_draw_under_the_rule_of_its_time(tmp_path, monkeypatch):
+    """A track first seen after its crossing instant (+ the motion window) has no sequence
+    under the present rule, one under the rule the design was chosen with."""
+    from pystanfldcrf.jaad import protocol as P
+
+    root = write_jaad(tmp_path / "J", n_videos=3)
+    _late_sighted_clip(root, lead=85, video="video_0009")
+    prep = P.prepare_sequences(root, "paper", False, P.DESIGN_SEED, cache_dir=tmp_path / "c")
+    late = "video_0009/0_1_1b/crossing@90"
+    design = P.design_draw_ids(prep, cache_dir=tmp_path / "c")
+    assert late in design and late not in [s.id for s in prep.sequences]
+    monkeypatch.setattr(P.rules, "TRACK_START", P.DESIGN_TRACK_START)
+    assert P.design_draw_ids(prep, cache_dir=tmp_path / "c") is None

@@ -50,6 +50,9 @@ JAAD_SEQUENCE_WEIGHTS = "sequences"
 #: the seed of the draw (sequences and folds) on whose inner cross-validation the design
 #: above was chosen (benchmarks/jaad_diagnostics.py); its outer test is not a fresh draw's
 DESIGN_SEED = 0
+#: rule 1 as it was when the design was chosen: tracks from their first annotated frame
+#: (``rules.TRACK_START`` is "observed" since), so seed 0's draw is no longer that draw
+DESIGN_TRACK_START = "annotated"
 DEFAULT_SYSTEMS = {"fldcrf": ("mtn", "mtn+veh", "mtn+veh+sta"), "lstm": ("mtn", "mtn+veh")}
 
 
@@ -113,6 +116,18 @@ def default_family_kwargs(model: str) -> dict:
         return {"sigma2": {"transition": JAAD_TRANSITION_SIGMA2},
                 "sequence_weights": JAAD_SEQUENCE_WEIGHTS}
     return {}
+
+
+def design_draw_ids(prep: PreparedSequences, cache_dir=None) -> list[str] | None:
+    """Sequence ids of the draw the design was chosen on (paper draw of
+    :data:`DESIGN_SEED` under :data:`DESIGN_TRACK_START`) when the present rules give
+    ``prep``'s kind of draw other sequences; None when they are the same rules or ``prep``
+    is not a full paper draw."""
+    if rules.TRACK_START == DESIGN_TRACK_START or prep.mode != "paper" or prep.quick:
+        return None
+    seqs, _ = rules.build_sequences(load_jaad(prep.root, cache_dir=cache_dir),
+                                    track_start=DESIGN_TRACK_START)
+    return [s.id for s in rules.select_sequences(seqs, "paper", DESIGN_SEED)]
 
 
 def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, seed: int,
@@ -200,8 +215,9 @@ def systems_of(models, feature_sets=None) -> dict[str, tuple[str, ...]]:
                 else DEFAULT_SYSTEMS.get(m, ("mtn", "mtn+veh"))) for m in models}
 
 
-__all__ = ["DEFAULT_SYSTEMS", "DESIGN_SEED", "FULL_PROTOCOL", "JAAD_SEQUENCE_WEIGHTS",
-           "JAAD_TRANSITION_SIGMA2", "QUICK_PROTOCOL",
-           "PreparedSequences", "default_family_kwargs", "prepare_sequences",
+__all__ = ["DEFAULT_SYSTEMS", "DESIGN_SEED", "DESIGN_TRACK_START", "FULL_PROTOCOL",
+           "JAAD_SEQUENCE_WEIGHTS", "JAAD_TRANSITION_SIGMA2", "QUICK_PROTOCOL",
+           "PreparedSequences", "default_family_kwargs", "design_draw_ids",
+           "prepare_sequences",
            "protocol_description", "run_system", "system_fingerprint", "system_result_entry",
            "systems_of"]

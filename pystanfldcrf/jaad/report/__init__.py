@@ -20,7 +20,7 @@ from ... import atomic
 from ...evaluation import plots
 from ...evaluation.metrics import aligned_table
 from ...evaluation.results import write_results
-from ..protocol import PreparedSequences, system_design
+from ..protocol import PreparedSequences, design_draw_ids, system_design
 from .analysis import AGE_BINS, AGE_MIN_FRAMES, reference_entries, track_age_accuracy
 from .replication import load_replication
 from .sections import markdown
@@ -55,7 +55,8 @@ def write_report(out: str | os.PathLike, prep: PreparedSequences, protocol: dict
     failed = {name: plots.failed_sequences(aligned_table(sc)) for name, sc in scored.items()}
     atomic.write_text(out / "README.md", markdown(prep, protocol, systems, seq_figs, failed,
                                                   wall_seconds, references, scored,
-                                                  load_replication(out, system_design())))
+                                                  load_replication(out, system_design()),
+                                                  design_draw_ids(prep)))
     return out / "README.md"
 
 

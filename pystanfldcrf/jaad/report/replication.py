@@ -64,12 +64,15 @@ def _range(values: list[float], fmt: str = "{:.1f}") -> str:
 
 
 def replication_section(data: dict | None, seed: int, ids: list[str] | None = None,
-                        design_seed: int | None = None) -> list[str]:
+                        design_seed: int | None = None,
+                        design_ids: list[str] | None = None) -> list[str]:
     """The notice (empty without paper-draw runs): this draw's figures against the other
     paper draws' ranges, for the track-age spreads, the balanced accuracy and the vehicle
     context's gain. ``ids``: the report's sequence ids; a replication whose run of this
     seed holds other sequences is left out (with a warning). ``design_seed``: the seed of
-    the draw the design was chosen on (said when it is this report's)."""
+    the draw the design was chosen on (said when it is this report's); ``design_ids``: that
+    draw's sequence ids when they differ from this seed's present draw (a rule changed
+    since), so the notice says how many of this draw's sequences took part."""
     if data is None:
         return []
     runs = [r for r in data["runs"].values() if r["mode"] == "paper"]
@@ -118,11 +121,19 @@ def replication_section(data: dict | None, seed: int, ids: list[str] | None = No
         lines.append(f"- vehicle context (FLDCRF-mtn+veh - FLDCRF-mtn), balanced {WINDOW} s: "
                      f"{own_gain:+.1f} points here, {_range(gains, '{:+.1f}')} on the others "
                      f"(positive on {sum(g > 0 for g in gains)} of {len(gains)}).")
-    if design_seed is not None and seed == design_seed:
+    pages = ("([training_design.md](training_design.md), [context_design.md]"
+             "(context_design.md), [gaps_design.md](gaps_design.md))")
+    here = ids if ids is not None else own[0].get("ids")
+    if design_seed is not None and seed == design_seed and design_ids is not None and here:
+        shared = len(set(here) & set(design_ids))
+        lines.append(f"- this draw (seed {seed}) shares {shared} of its {len(here)} sequences "
+                     "with the draw on whose inner cross-validation the design was chosen "
+                     f"(seed {seed} under the sequence rules of that time) {pages}, so its "
+                     "outer test is only in part a fresh draw's; the other draws' ranges "
+                     "are the fairer reading.")
+    elif design_seed is not None and seed == design_seed:
         lines.append(f"- this draw (seed {seed}) is the one on whose inner cross-validation "
-                     "the design was chosen ([training_design.md](training_design.md), "
-                     "[context_design.md](context_design.md), [gaps_design.md]"
-                     "(gaps_design.md)), so its outer test is not a "
+                     f"the design was chosen {pages}, so its outer test is not a "
                      "fresh draw's; the other draws' ranges are the fairer reading.")
     return lines + [""]
 

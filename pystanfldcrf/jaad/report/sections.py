@@ -53,11 +53,12 @@ from .tables import (
 
 def markdown(prep: PreparedSequences, protocol: dict, systems: dict, seq_figs: list,
              failed: dict, wall_seconds: float, references: dict, scored: dict,
-             replication: dict | None = None) -> str:
+             replication: dict | None = None, design_ids: list[str] | None = None) -> str:
     """The README.md text: every section below, in order (``replication``: the contents of
-    replication.json, see :mod:`.replication`)."""
+    replication.json, see :mod:`.replication`; ``design_ids``: the draw the design was
+    chosen on, when the rules have changed it since, ``protocol.design_draw_ids``)."""
     notice = replication_section(replication, int(protocol["seed"]),
-                                 [x.id for x in prep.sequences], DESIGN_SEED)
+                                 [x.id for x in prep.sequences], DESIGN_SEED, design_ids)
     lines = (title(prep, protocol, systems, wall_seconds) + notice + sequence_counts(prep)
              + sequence_rules() + named_sequences(prep, scored) + ego_labels(prep)
              + motion_features(prep) + protocol_text(protocol)
