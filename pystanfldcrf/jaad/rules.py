@@ -387,8 +387,9 @@ def build_sequences(ann: JAADAnnotations, camera_fy=None, track_start: str | Non
                 native_fps=fps, info={"event_native_frame": int(keep[ev_s]),
                                       "motion_direction": direction.get((video, track))},
                 track_ego_actions=acts, track_ego_previous=prev))
-    logger.info("%d of %d tracks start fully occluded: cut to their first "
-                "observed frame", counts["late_tracks"], counts["tracks"])
+    if track_start == "observed":
+        logger.info("%d of %d tracks start fully occluded: cut to their first observed "
+                    "frame", counts["late_tracks"], counts["tracks"])
     return out, counts
 
 
