@@ -257,11 +257,11 @@ def drift_stats(seqs, tables: dict) -> dict:
     ref = float(st["a0"].median())
     hbin = pd.cut(st["h"], HEIGHT_BINS, labels=HEIGHT_LABELS, right=False)
     by_h = st.groupby(hbin, observed=False)["a0"].median() / ref
-    abin = np.minimum(st["age"] // 10, len(ja.AGE_BINS) - 1)
+    abin = ja.age_bin_index(st["age"])
     by_age = st.groupby(abin)["a0"].median() / ref
     walk = float(df.loc[df["type"] == "crossing", "a0"].median())
     rho = float(st["a0"].rank().corr(st["h"].rank()))
-    age_all = np.minimum(df["age"] // 10, len(ja.AGE_BINS) - 1)
+    age_all = ja.age_bin_index(df["age"])
     per_type_age = {t: {ja.AGE_BINS[int(k)]: float(v) for k, v in
                         (df[df["type"] == t].groupby(age_all[df["type"] == t])["a0"].median()
                          / ref).items()} for t in SEQUENCE_TYPES}
@@ -657,7 +657,7 @@ def context_frames(seqs, encoding: str) -> pd.DataFrame:
         age = np.arange(s.start, s.stop)
         rows.append(pd.DataFrame(veh, columns=EGO_COLUMNS).assign(
             type=s.type, crossing=np.asarray(s.labels(0)) == CROSSING, age=age,
-            bin=np.minimum(age // 10, len(ja.AGE_BINS) - 1)))
+            bin=ja.age_bin_index(age)))
     return pd.concat(rows, ignore_index=True)
 
 
@@ -671,7 +671,7 @@ def action_rows(seqs) -> list[str]:
     rows = []
     for s in seqs:
         for t in range(s.start, s.stop):
-            rows.append({"bin": min(t // 10, len(ja.AGE_BINS) - 1),
+            rows.append({"bin": int(ja.age_bin_index(t)),
                          "action": s.track_ego_actions[t],
                          "later": s.track_ego[t] != s.track_ego_previous[t]})
     df = pd.DataFrame(rows)

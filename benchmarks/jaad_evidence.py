@@ -37,7 +37,7 @@ from pystanfldcrf.evaluation import aligned_table, records
 from pystanfldcrf.features import SPEED_COLUMNS
 from pystanfldcrf.jaad import protocol as jp
 from pystanfldcrf.jaad.features import track_table
-from pystanfldcrf.jaad.report.analysis import AGE_BINS, AGE_MIN_FRAMES
+from pystanfldcrf.jaad.report.analysis import AGE_BINS, AGE_MIN_FRAMES, age_bin_index
 from pystanfldcrf.machine import machine_description
 
 #: filtered box height bins (px)
@@ -67,7 +67,7 @@ def evidence_frames(seqs, tables: dict) -> pd.DataFrame:
         age = np.arange(s.start, s.stop)
         rows.append(pd.DataFrame({
             "seq": s.id, "frame": np.arange(s.n_frames), "type": s.type,
-            "age_bin": np.minimum(age // 10, len(AGE_BINS) - 1),
+            "age_bin": age_bin_index(age),
             "height": h, "speed": tab[SPEED_COLUMNS].to_numpy(float).mean(axis=1)}))
     df = pd.concat(rows, ignore_index=True)
     df["height_bin"] = pd.cut(df["height"], HEIGHTS, labels=False, right=False)

@@ -18,6 +18,12 @@ AGE_BINS: tuple[str, ...] = ("0-9", "10-19", "20-29", "30-39", "40-49", "50-59",
 AGE_MIN_FRAMES = 30
 
 
+def age_bin_index(age):
+    """Index into :data:`AGE_BINS` of a track age (sampled frames since the track's first
+    frame; scalar or array): 10-frame bins, the last one open."""
+    return np.minimum(age // 10, len(AGE_BINS) - 1)
+
+
 def _age_binned(scored, starts: dict[str, int]):
     """The aligned frame table of ``scored`` with each frame's track-age bin index
     (``bin``, into :data:`AGE_BINS`); see :func:`track_age_accuracy`."""
@@ -28,7 +34,7 @@ def _age_binned(scored, starts: dict[str, int]):
     if missing:
         raise ValueError(f"starts: no track start for sequences {missing[:3]}")
     age = table["seq"].map(starts).to_numpy() + table["frame"].to_numpy()
-    return table.assign(bin=np.minimum(age // 10, len(AGE_BINS) - 1))
+    return table.assign(bin=age_bin_index(age))
 
 
 def track_age_accuracy(scored, starts: dict[str, int]) -> dict[str, dict[str, dict]]:
@@ -161,6 +167,6 @@ def comparison_pairs(names) -> list[tuple[str, str, str]]:
     return [p for p in pairs if p[0] in names and p[1] in names]
 
 
-__all__ = ["AGE_BINS", "AGE_MIN_FRAMES", "EGO_LABELS", "REFERENCES", "age_spread",
+__all__ = ["AGE_BINS", "AGE_MIN_FRAMES", "EGO_LABELS", "REFERENCES", "age_bin_index", "age_spread",
            "comparison_pairs", "direction_counts", "ego_distribution", "reference_entries",
            "track_age_accuracy"]
