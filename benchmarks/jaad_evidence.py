@@ -37,7 +37,7 @@ from pystanfldcrf.evaluation import aligned_table, records
 from pystanfldcrf.features import SPEED_COLUMNS
 from pystanfldcrf.jaad import protocol as jp
 from pystanfldcrf.jaad.features import track_table
-from pystanfldcrf.jaad.report.analysis import AGE_BINS, AGE_MIN_FRAMES, age_bin_index
+from pystanfldcrf.jaad.report.analysis import AGE_BINS, AGE_MIN_FRAMES, age_bin_index, auc
 from pystanfldcrf.machine import machine_description
 
 #: filtered box height bins (px)
@@ -45,16 +45,6 @@ HEIGHTS = [0, 100, 200, np.inf]
 HEIGHT_LABELS = ["<100", "100-200", ">=200"]
 TYPES = ("crossing", "standing")
 SYSTEMS = ("mtn", "mtn+veh")
-
-
-def auc(pos: np.ndarray, neg: np.ndarray) -> float:
-    """P(a random ``pos`` value > a random ``neg`` one), ties counting one half (the
-    Mann-Whitney statistic over n_pos * n_neg); NaN if either is empty."""
-    if len(pos) == 0 or len(neg) == 0:
-        return float("nan")
-    ranks = pd.Series(np.concatenate([pos, neg])).rank().to_numpy()
-    u = ranks[:len(pos)].sum() - len(pos) * (len(pos) + 1) / 2
-    return float(u / (len(pos) * len(neg)))
 
 
 def evidence_frames(seqs, tables: dict) -> pd.DataFrame:

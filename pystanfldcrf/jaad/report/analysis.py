@@ -71,6 +71,64 @@ FLAT_TYPES: tuple[str, ...] = ("crossing", "standing")
 AGE_SPREAD_BOUND = 20.0
 
 
+def lean_and_balance(ages: dict[str, dict[str, dict]], min_frames: int = AGE_MIN_FRAMES
+                     ) -> dict[str, dict[str, float]]:
+    """The crossing and standing accuracies of each track-age bin split into two parts.
+
+    ``ages``: :func:`track_age_accuracy`'s result. Per bin in which both types have at
+    least ``min_frames`` frames: ``lean``, the share (%) of frames predicted crossing,
+    averaged over the two types ((c + 100 - s) / 2), and ``balanced``, the mean of the two
+    accuracies ((c + s) / 2). A prediction that follows the track's age moves the lean; one
+    that tells more as the pedestrian nears raises the balanced accuracy. Since
+    c = balanced + lean - 50 and s = balanced - lean + 50, for any two bins the changes of
+    c and s add up to twice the change of ``balanced``: the larger of the two types' age
+    spreads is at least the spread of ``balanced`` (:func:`value_spread`)."""
+    cross, stand = ages.get("crossing", {}), ages.get("standing", {})
+    out: dict[str, dict[str, float]] = {}
+    for b in AGE_BINS:
+        if (b in cross and b in stand and cross[b]["n"] >= min_frames
+                and stand[b]["n"] >= min_frames):
+            c, s = cross[b]["accuracy"], stand[b]["accuracy"]
+            out[b] = {"lean": (c + 100.0 - s) / 2.0, "balanced": (c + s) / 2.0}
+    return out
+
+
+def value_spread(values) -> float | None:
+    """Largest minus smallest of ``values`` (None if fewer than two)."""
+    vals = [float(v) for v in values]
+    return max(vals) - min(vals) if len(vals) >= 2 else None
+
+
+def auc(pos: np.ndarray, neg: np.ndarray) -> float:
+    """P(a random ``pos`` score > a random ``neg`` one), ties counting one half (the
+    Mann-Whitney statistic over n_pos * n_neg); NaN if either is empty."""
+    pos, neg = np.asarray(pos, dtype=float), np.asarray(neg, dtype=float)
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    both = np.concatenate([pos, neg])
+    _, inverse, counts = np.unique(both, return_inverse=True, return_counts=True)
+    midrank = np.cumsum(counts) - (counts - 1) / 2.0  # average rank of each tied group
+    u = midrank[inverse[:len(pos)]].sum() - len(pos) * (len(pos) + 1) / 2.0
+    return float(u / (len(pos) * len(neg)))
+
+
+def best_balanced_accuracy(pos: np.ndarray, neg: np.ndarray) -> float:
+    """The highest balanced accuracy (%) any threshold on a score reaches, deciding
+    "positive" when the score is at or above it: max over thresholds of (TPR + TNR) / 2,
+    the all-negative and all-positive decisions (50 %) included. ``pos`` / ``neg``: scores
+    of the positive / negative frames (non-empty). It uses the frames' labels, so it is an
+    upper bound on what re-thresholding the score could give, not a system."""
+    pos, neg = np.asarray(pos, dtype=float), np.asarray(neg, dtype=float)
+    if len(pos) == 0 or len(neg) == 0:
+        raise ValueError("best_balanced_accuracy: pos and neg need at least one score each")
+    cuts = np.unique(np.concatenate([pos, neg]))
+    pos_sorted, neg_sorted = np.sort(pos), np.sort(neg)
+    # threshold = each distinct score: TPR = share of pos >= it, FPR = share of neg >= it
+    tpr = 1.0 - np.searchsorted(pos_sorted, cuts, side="left") / len(pos)
+    fpr = 1.0 - np.searchsorted(neg_sorted, cuts, side="left") / len(neg)
+    return float(100.0 * max(0.5, float(np.max((1.0 + tpr - fpr) / 2.0))))
+
+
 def spreads_within_bound(spread: dict[str, float | None]) -> bool:
     """Every type of :data:`FLAT_TYPES` has a measured age spread of at most
     :data:`AGE_SPREAD_BOUND` (``spread``: type -> spread, as :func:`age_spread` gives)."""
@@ -168,5 +226,6 @@ def comparison_pairs(names) -> list[tuple[str, str, str]]:
 
 
 __all__ = ["AGE_BINS", "AGE_MIN_FRAMES", "EGO_LABELS", "REFERENCES", "age_bin_index", "age_spread",
-           "comparison_pairs", "direction_counts", "ego_distribution", "reference_entries",
-           "track_age_accuracy"]
+           "auc", "best_balanced_accuracy", "comparison_pairs", "direction_counts",
+           "ego_distribution", "lean_and_balance", "reference_entries", "track_age_accuracy",
+           "value_spread"]

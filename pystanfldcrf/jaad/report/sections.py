@@ -28,13 +28,16 @@ from ..protocol import (
     PreparedSequences,
 )
 from .analysis import (
+    AGE_BINS,
     AGE_MIN_FRAMES,
     EGO_ACTION_LABELS,
     EGO_LABELS,
     age_spread_interval,
     direction_counts,
     ego_distribution,
+    lean_and_balance,
     track_age_accuracy,
+    value_spread,
 )
 from .paper import paper_row
 from .replication import replication_section
@@ -374,10 +377,37 @@ def track_age(prep, scored: dict) -> list[str]:
              "vehicle context by track age: [context_by_age.md](context_by_age.md).", "",
              "![accuracy by track age](accuracy_by_track_age.png)", "", *AGE_HEADER]
     starts = {x.id: int(x.start) for x in prep.sequences}
+    ages = {name: track_age_accuracy(sc, starts) for name, sc in scored.items()}
     for name, sc in scored.items():
-        lines += age_rows(name, track_age_accuracy(sc, starts),
-                          age_spread_interval(sc, starts))
-    return lines + [""]
+        lines += age_rows(name, ages[name], age_spread_interval(sc, starts))
+    return lines + ["", *lean_rows(ages), ""]
+
+
+def lean_rows(ages: dict[str, dict]) -> list[str]:
+    """The crossing and standing accuracy by track age split into the lean and the
+    balanced accuracy (:func:`.analysis.lean_and_balance`), per system."""
+    lines = ["Lean and evidence, crossing and standing frames, bins where both have at "
+             f"least {AGE_MIN_FRAMES} frames: *lean* = the share (%) of frames predicted "
+             "crossing, averaged over the two types; *balanced* = the mean of their two "
+             "accuracies. Crossing accuracy = balanced + lean - 50 and standing accuracy = "
+             "balanced - lean + 50, so the larger of the two spreads above is at least the "
+             "spread of *balanced*. A lean that moves with age is a prediction that follows "
+             "the age of the track, whatever the pedestrian does; a balanced accuracy that "
+             "rises with age is the frames telling more (a nearer pedestrian, a longer "
+             "history, the context of a car that has come close). The bound of 20 points "
+             "needs both flat. What re-thresholding each age bin could do at best: "
+             "[age_bound.md](age_bound.md).", "",
+             "| system | part | " + " | ".join(AGE_BINS) + " | spread |",
+             "|" + "---|" * (len(AGE_BINS) + 3)]
+    for name, per_type in ages.items():
+        parts = lean_and_balance(per_type)
+        for part in ("lean", "balanced"):
+            vals = {b: v[part] for b, v in parts.items()}
+            spread = value_spread(vals.values())
+            lines.append(f"| {name} | {part} | " + " | ".join(
+                f"{vals[b]:.0f}" if b in vals else "-" for b in AGE_BINS)
+                + f" | {'-' if spread is None else f'{spread:.1f}'} |")
+    return lines
 
 
 def stopping_lead(systems: dict) -> list[str]:
