@@ -25,8 +25,9 @@ by ``gap_fill`` (:data:`GAP_FILLS`):
 The filter itself is the same for every fill (gap frames are prediction steps), so the
 fills differ only in the gap frames. Frames before the first observation repeat the first
 filtered box under every fill (there is nothing earlier to hold, and that box is a later
-frame's: start a track at its first observation to be online, as the JAAD rules do,
-``pystanfldcrf.jaad.rules.TRACK_START``); frames after the last
+frame's: start a track at its first observation to be online, as the JAAD rules and the
+simulator do, ``pystanfldcrf.jaad.rules.TRACK_START``,
+``pystanfldcrf.simulated.scenes.TRACK_START``); frames after the last
 observation repeat the last filtered box ("interpolate") or are filled like a gap.
 """
 

@@ -267,6 +267,11 @@ def test_quick_demo_end_to_end(tmp_path, capsys):
     report = (out / "README.md").read_text()
     assert "FLDCRF-mtn+spa+veh vs FLDCRF-mtn+spa" in report
     assert "| camera | position" in report and "critical gap ~ N(1.5, 0.6)" in report
+    # the report states the online construction it was made with
+    assert res["protocol"]["feature_construction"] == {
+        "gap_fill": "predict", "track_start": "detection", "first_flow": "zero", "online": True}
+    assert "Every feature of frame t reads frames up to t only" in report
+    assert "filter's own prediction" in report and "interpolated" not in report
 
 
 @pytest.mark.compiler

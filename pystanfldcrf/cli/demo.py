@@ -44,6 +44,11 @@ def register(subparsers) -> None:
     p.add_argument("--resume", action="store_true",
                    help="reuse systems already run into OUT/systems/ with the same data and "
                         "protocol")
+    p.add_argument("--offline-features", action="store_true",
+                   help="the feature construction of the simulator reports made before the "
+                        "online rules (missed boxes interpolated towards the next detection, "
+                        "frame 0's flow from frame 1, sequences from frame 0), to repeat them; "
+                        "its features read later frames")
     p.add_argument("--jobs", type=int, default=2,
                    help="parallel processes for simulation and fits (default 2)")
     p.set_defaults(func=run)
@@ -61,8 +66,10 @@ def _describe(cfg) -> str:
         how = (f"{cfg.n_outer}-fold CV with one fixed FLDCRF setting {s['n_layers']} layer(s) "
                f"/ {s['n_states']} state(s) per label (no grid search; `--full` runs the "
                "paper's protocol)")
+    reading = ("online features" if cfg.features.online else
+               "offline features (--offline-features: they read later frames)")
     return (f"{cfg.n_crossing} crossing + {cfg.n_stopping} stopping simulated scenes, two "
-            f"cameras, pred_ahead {cfg.pred_ahead}; {how}; systems {names}")
+            f"cameras, {reading}, pred_ahead {cfg.pred_ahead}; {how}; systems {names}")
 
 
 def run(args) -> int:
@@ -95,6 +102,9 @@ def run(args) -> int:
             print(f"error: --models {args.models!r} names none of fldcrf, lstm",
                   file=sys.stderr)
             return 2
+    if args.offline_features:
+        from ..simulated import OFFLINE_CONSTRUCTION
+        cfg.features = OFFLINE_CONSTRUCTION
     out = args.out or ("reports/simulated" if args.full else "demo-output")
     if Path(out).exists() and not Path(out).is_dir():
         print(f"error: --out {out!r} exists and is not a folder", file=sys.stderr)

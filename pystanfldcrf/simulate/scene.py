@@ -488,11 +488,16 @@ def _observe(cam: SceneCamera, cfg: SimulationConfig, rng: np.random.Generator,
             if not np.isnan(veh_depth[k, j]) and veh_depth[k, j] < ped_depth[k] and \
                     _overlap_fraction(ped_true[k], veh_true[k, j]) > cfg.occlusion_overlap:
                 observed[k] = False
-    observed[0] = True  # a track starts with a detection
-
+    # Random misses start after frame 0 (a scene starts while the detector has the
+    # pedestrian), but an occlusion of frame 0 is kept: the features then start the track
+    # at the first detection (``pystanfldcrf.simulated.scenes.TRACK_START``). (Frame 0 was
+    # marked detected even when occluded before; its box is drawn either way, so every
+    # scene keeps its random stream and only that flag and box differ.)
     ped_boxes = np.full((n, 4), np.nan)
-    for k in np.flatnonzero(observed):
-        ped_boxes[k] = _noisy_box(rng, ped_true[k], cfg.box_noise, width, height)
+    for k in np.flatnonzero(observed | (np.arange(n) == 0)):
+        box = _noisy_box(rng, ped_true[k], cfg.box_noise, width, height)
+        if observed[k]:
+            ped_boxes[k] = box
     veh_boxes = np.full_like(veh_true, np.nan)
     for k, j in zip(*np.nonzero(~np.isnan(veh_true[..., 0])), strict=True):
         veh_boxes[k, j] = _noisy_box(rng, veh_true[k, j], cfg.box_noise, width, height)

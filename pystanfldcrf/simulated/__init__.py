@@ -4,7 +4,8 @@ features -> the shared protocol (:func:`pystanfldcrf.evaluation.run_nested_cv`) 
 Modules, in the order the data flows:
 
 - :mod:`.context`: vehicle context merged from several calibrated cameras;
-- :mod:`.scenes`: scene -> feature table (observable outputs only), :class:`SceneRecord`;
+- :mod:`.scenes`: scene -> its sequence's feature table (observable outputs only, read
+  online: :class:`FeatureConstruction`), :class:`SceneRecord`;
 - :mod:`.experiment`: :class:`ExperimentConfig` (full NTU protocol, demo, quick) and one
   system's run with its resumable record;
 - :mod:`.leads`, :mod:`.probe`, :mod:`.analysis`: lead times, paired intervals, the
@@ -17,7 +18,7 @@ from __future__ import annotations
 
 from .experiment import DEMO_SETTING, NTU_SYSTEMS, ExperimentConfig
 from .pipeline import run_experiment
-from .scenes import SceneRecord, scene_features
+from .scenes import OFFLINE_CONSTRUCTION, FeatureConstruction, SceneRecord, scene_features
 
-__all__ = ["DEMO_SETTING", "NTU_SYSTEMS", "ExperimentConfig", "SceneRecord", "run_experiment",
-           "scene_features"]
+__all__ = ["DEMO_SETTING", "NTU_SYSTEMS", "OFFLINE_CONSTRUCTION", "ExperimentConfig",
+           "FeatureConstruction", "SceneRecord", "run_experiment", "scene_features"]

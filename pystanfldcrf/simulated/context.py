@@ -1,8 +1,13 @@
 """Vehicle context (ncl, ncr, nclf, ncrf) merged from several calibrated static cameras.
 
 Per camera, from its observable outputs only: the pedestrian's detected boxes (smoothed
-and gap-filled as for the motion features), the vehicles' detected boxes, the depth-line
-calibration and the rendered frames. Depth lines are surveyed across the road at known
+and gap-filled as for the motion features, :data:`GAP_FILL`), the vehicles' detected boxes,
+the depth-line calibration and the rendered frames. Every number of frame t reads frames
+up to t only: a missed pedestrian box is the Kalman filter's prediction (not an
+interpolation towards the next detection), a camera places no vehicle before its own
+first detection of the pedestrian (it has no pedestrian to measure from; the other camera
+still may), and the speed proxy of a sequence's first frame, which has no earlier frame,
+is 0 (:data:`FIRST_FLOW`). Depth lines are surveyed across the road at known
 distances along it, so the depth of a box's bottom centre is its distance along the road
 from the camera's foot; the calibration also says which way the camera looks along the
 road (``road_direction``). A vehicle's *signed offset* from the pedestrian is therefore
@@ -13,8 +18,8 @@ in the world frame, whichever camera measured it. The depth lines are fitted by 
 projective model of a pinhole camera over a flat road
 (:class:`pystanfldcrf.features.ProjectiveDepthLines`, :data:`DEPTH_MODEL`) rather than the
 paper's exponential model, which misplaces the far vehicles that matter here. Its speed
-proxy is the mean Farneback flow magnitude inside its box (pixels / frame, pedestrian box
-excluded), as in the paper.
+proxy is the mean Farneback flow magnitude inside its box from frame t-1 to t (pixels /
+frame, pedestrian box excluded), as in the paper.
 
 Merging: per frame, the vehicles of every camera are pooled; those with offset < 0 are on
 the pedestrian's left (a pedestrian facing the road, +y, has -x on the left), the others
@@ -57,9 +62,19 @@ from ..simulate import CameraView, road_direction
 #: 80 m and beyond 80 m hardly at all: reports/simulated/diagnostics.md)
 DEPTH_MODEL = "projective"
 #: how the pedestrian's missed / occluded boxes are filled (``smooth_track(gap_fill=)``):
-#: "interpolate", the fill of the committed simulator report (it reads the frame where the
-#: pedestrian is detected again; an online fill would need the report rerun)
-GAP_FILL = "interpolate"
+#: "predict" (online: the Kalman filter's constant-velocity prediction for at most 15
+#: frames, then held; the library's default). "interpolate", the fill of the simulator
+#: reports before, reads the frame where the pedestrian is detected again.
+GAP_FILL = "predict"
+#: the vehicles' speed proxy in a sequence's first frame, which has no frame before it:
+#: "zero" (online: no motion measured yet) or "next" (the flow from frame 0 to frame 1,
+#: the simulator reports' before: it reads frame 1)
+FIRST_FLOW = "zero"
+FIRST_FLOWS = ("zero", "next")
+#: what a camera measures before its own first detection of the pedestrian: "detection"
+#: (nothing: no vehicle offsets; online) or "scene" (offsets from the pedestrian's first
+#: detected box, a later frame's, repeated back to frame 0: the reports' before)
+CAMERA_STARTS = ("detection", "scene")
 #: frames of a track's history whose positions give its velocity (least-squares slope)
 VELOCITY_FRAMES = 8
 #: a track needs this many frames before its velocity (and direction) counts
@@ -87,31 +102,60 @@ class CameraOffsets:
     view: CameraView
     offsets: list[np.ndarray]
     boxes: list[np.ndarray]
-    ped: np.ndarray  # (T, 4) smoothed pedestrian boxes (excluded from the vehicles' flow)
+    #: (T, 4) smoothed pedestrian boxes (excluded from the vehicles' flow); NaN before the
+    #: camera's first detection of the pedestrian (with ``start="detection"``)
+    ped: np.ndarray
     #: per frame (V_t,) velocity along +x (m/s) of each vehicle from its track, NaN while
     #: the track is younger than MIN_TRACK_FRAMES
     velocity: list[np.ndarray] | None = None
+    #: speed proxy of frame 0 (:data:`FIRST_FLOWS`)
+    first_flow: str = FIRST_FLOW
 
     def flow(self, t: int, i: int) -> float:
         """Speed proxy of vehicle ``i`` of frame ``t``: mean Farneback flow magnitude in its
-        box from frame t-1 to t (frame 0: 0 -> 1), pedestrian excluded."""
+        box from frame t-1 to t, pedestrian excluded; frame 0: 0 (``first_flow="zero"``)
+        or the flow from frame 0 to 1 (``"next"``)."""
+        if t == 0 and self.first_flow == "zero":
+            return 0.0
         a, b = (0, 1) if t == 0 else (t - 1, t)
         return float(flow_speeds(self.view.frames[a], self.view.frames[b],
                                  self.boxes[t][i:i + 1], [self.ped[t]], margin=FLOW_MARGIN)[0])
 
 
-def camera_vehicle_offsets(view: CameraView, fps: float = 15.0) -> CameraOffsets:
+def camera_vehicle_offsets(view: CameraView, fps: float = 15.0, *,
+                           gap_fill: str | None = None, start: str = "detection",
+                           first_flow: str | None = None) -> CameraOffsets:
     """Offsets of the vehicles one camera sees (see :class:`CameraOffsets`), from its
     detections and depth lines only (``fps``: frame rate, for the tracks' velocities).
-    Needs the rendered frames (for the flow)."""
+    Needs the rendered frames (for the flow). ``gap_fill`` (default :data:`GAP_FILL`) fills
+    the pedestrian's missed boxes; ``start`` (:data:`CAMERA_STARTS`) says what the camera
+    measures before its first detection of the pedestrian (a camera that never detects
+    the pedestrian measures no offsets with "detection"); ``first_flow``: frame 0's speed
+    proxy (default :data:`FIRST_FLOW`)."""
     if view.frames is None:
         raise ValueError("camera view without rendered frames: the vehicles' speed proxies "
                          "need them (simulate_scene(..., render=True))")
+    if start not in CAMERA_STARTS:
+        raise ValueError(f"start must be one of {CAMERA_STARTS}, got {start!r}")
+    first_flow = FIRST_FLOW if first_flow is None else first_flow
+    if first_flow not in FIRST_FLOWS:
+        raise ValueError(f"first_flow must be one of {FIRST_FLOWS}, got {first_flow!r}")
     lines = depth_lines(view.depth_lines)
     direction = road_direction(view.camera)
-    ped = smooth_track(view.ped_boxes, view.ped_observed, gap_fill=GAP_FILL)
-    ped_depth = np.atleast_1d(lines.box_depth(ped, on_error="clip"))
-    per_frame = [view.vehicles_at(t) for t in range(len(ped))]
+    n = len(view.ped_observed)
+    observed = np.asarray(view.ped_observed, bool)
+    if observed.any() or start == "scene":  # (smooth_track raises without a detection)
+        ped = smooth_track(view.ped_boxes, observed,
+                           gap_fill=GAP_FILL if gap_fill is None else gap_fill)
+    else:
+        ped = np.full((n, 4), np.nan)
+    first = int(np.argmax(observed)) if observed.any() else n
+    seen = np.arange(n) >= (first if start == "detection" else 0)
+    ped[~seen] = np.nan
+    ped_depth = np.full(n, np.nan)
+    if seen.any():
+        ped_depth[seen] = np.atleast_1d(lines.box_depth(ped[seen], on_error="clip"))
+    per_frame = [view.vehicles_at(t) for t in range(n)]
     stacked = np.concatenate([b.reshape(-1, 4) for b in per_frame])
     depth = (np.atleast_1d(lines.box_depth(stacked, on_error="nan")) if len(stacked)
              else np.zeros(0))
@@ -123,8 +167,12 @@ def camera_vehicle_offsets(view: CameraView, fps: float = 15.0) -> CameraOffsets
         offsets.append(direction * (d[keep] - ped_depth[t]))
         boxes.append(b[keep])
         positions.append(direction * d[keep])  # metres along +x from the camera's foot
+    # the vehicles' tracks need no pedestrian: linked over every frame (causally), then the
+    # frames before the camera's first detection of the pedestrian keep no vehicle
     velocity = track_velocities(boxes, positions, fps)
-    return CameraOffsets(view, offsets, boxes, ped, velocity)
+    for t in np.flatnonzero(~seen):
+        offsets[t], boxes[t], velocity[t] = np.zeros(0), np.zeros((0, 4)), np.zeros(0)
+    return CameraOffsets(view, offsets, boxes, ped, velocity, first_flow)
 
 
 def depth_lines(lines: dict, model: str | None = None):
@@ -265,6 +313,7 @@ def time_to_arrival(per_camera: list[CameraOffsets]) -> np.ndarray:
     return out
 
 
-__all__ = ["DEPTH_MODEL", "MAX_TIME_TO_ARRIVAL", "VEHICLE_CHOICES", "VEHICLE_COLUMNS",
+__all__ = ["CAMERA_STARTS", "DEPTH_MODEL", "FIRST_FLOW", "FIRST_FLOWS", "GAP_FILL",
+           "MAX_TIME_TO_ARRIVAL", "VEHICLE_CHOICES", "VEHICLE_COLUMNS",
            "CameraOffsets", "camera_vehicle_offsets", "depth_lines", "link_tracks",
            "merged_vehicle_context", "time_to_arrival", "track_velocities"]

@@ -13,11 +13,12 @@ One code path for both entry points:
   ``pystanfldcrf demo`` stays within a few minutes.
 
 Each system's results and outer-test predictions are written to ``OUT/systems/`` as soon
-as it finishes (:mod:`pystanfldcrf.evaluation.records`, fingerprinted by the
-protocol, the family's grid and a hash of the feature data), so ``resume=True`` reuses
-finished systems and a long run can be made in pieces; the nested protocol also keeps
-every single fit in the build cache (:mod:`.fitcache`, keyed by its exact inputs), so a
-system cut short resumes from its finished fits.
+as it finishes (:mod:`pystanfldcrf.evaluation.records`, fingerprinted by the protocol,
+the feature construction, the family's grid and a hash of the feature data), so
+``resume=True`` reuses finished systems and a long run can be made in pieces; the nested
+protocol also keeps every single fit in the build cache (:mod:`.fitcache`, keyed by its
+exact inputs, the features among them), so a system cut short resumes from its finished
+fits.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from ..features import feature_columns
 from ..simulate import SimulationConfig
 from ..structure import PARAM_GROUPS
 from .fitcache import CachedFamily
-from .scenes import SceneRecord
+from .scenes import FeatureConstruction, SceneRecord
 
 logger = logging.getLogger(__name__)
 
@@ -87,6 +88,9 @@ class ExperimentConfig:
     jobs: int = 1
     quick: bool = False
     mode: str = "full"
+    #: how the scenes' observations become features (default: online;
+    #: ``scenes.OFFLINE_CONSTRUCTION`` repeats the reports made before)
+    features: FeatureConstruction = field(default_factory=FeatureConstruction)
 
     @classmethod
     def full(cls, seed: int = 0, jobs: int = 1) -> ExperimentConfig:
@@ -111,12 +115,14 @@ class ExperimentConfig:
         return family_of(model, self).settings(self.quick)
 
     def protocol(self) -> dict:
-        """What the numbers depend on (fingerprinted with each system's record)."""
+        """What the numbers depend on (fingerprinted with each system's record; the feature
+        construction's choices where they differ from the offline one, so records made
+        with it keep their fingerprint and those of the online one are told apart)."""
         return {"n_outer": self.n_outer, "n_inner": self.n_inner, "seed": self.seed,
                 "pred_ahead": self.pred_ahead, "sigma2": self.sigma2,
                 "transition_sigma2": self.transition_sigma2, "quick": self.quick,
                 "counts": [self.n_crossing, self.n_stopping], "selection": "mt",
-                "mt_window": list(NTU_MT_WINDOW)}
+                "mt_window": list(NTU_MT_WINDOW), **self.features.fingerprint_parts()}
 
 
 def fldcrf_sigma2(cfg: ExperimentConfig) -> float | dict[str, float]:

@@ -60,7 +60,7 @@ def run_experiment(cfg: ExperimentConfig, out_dir: str | os.PathLike, *,
         return (lambda total: progress(total, desc)) if progress else None
 
     todo = scene_seeds(cfg.n_crossing, cfg.n_stopping, cfg.seed)
-    records = simulate_records(todo, sim, cfg.jobs, bar("simulate + features"))
+    records = simulate_records(todo, sim, cfg.jobs, bar("simulate + features"), cfg.features)
     t_sim = time.perf_counter() - t0
     t_compile = compile_fldcrf() if any(m == "fldcrf" for m, _ in cfg.systems) else 0.0
     probe = outcome_probe(records, n_folds=min(5, cfg.n_crossing, cfg.n_stopping),
@@ -106,6 +106,10 @@ def write_report(out: Path, cfg: ExperimentConfig, sim: SimulationConfig,
         "selection": "mt over [2, -0.5] s" if cfg.n_inner else "none (one fixed setting)",
         "systems_planned": order,
         "system_runs": {n: dict(r.run, reused=r.reused) for n, r in runs.items()},
+        "feature_construction": dict(asdict(cfg.features), online=cfg.features.online),
+        "sequences_cut_at_first_detection": {
+            "n": sum(r.first_frame > 0 for r in records),
+            "frames_left_out": sum(r.first_frame for r in records)},
         "sequence_frames": {"min": min(r.n_frames for r in records),
                             "max": max(r.n_frames for r in records),
                             "total": sum(r.n_frames for r in records)},

@@ -156,6 +156,39 @@ def _beyond_lines() -> list[str]:
     ]
 
 
+#: the feature construction of runs whose payload does not state it (made before it did)
+_OFFLINE = {"gap_fill": "interpolate", "track_start": "scene", "first_flow": "next"}
+_GAP_FILL_TEXT = {
+    "predict": "missed boxes filled by the filter's own prediction (at most 15 frames, then "
+               "held)",
+    "hold": "missed boxes filled by the last filtered box",
+    "interpolate": "missed boxes interpolated between the filtered boxes around the gap (this "
+                   "reads the frame of the next detection: offline)"}
+
+
+def construction_text(pr: dict) -> str:
+    """How the features read the frames, from ``protocol.feature_construction``."""
+    c = pr.get("feature_construction", _OFFLINE)
+    cut = pr.get("sequences_cut_at_first_detection")
+    if c["track_start"] == "detection":
+        start = ("each sequence starts at camera A's first detection of the pedestrian (the "
+                 "frames before belong to no sequence, and each camera measures the vehicles "
+                 "from its own first detection on")
+        start += (f"; {cut['n']} sequences start after their scene's first frame, "
+                  f"{cut['frames_left_out']} frames left out)" if cut else ")")
+    else:
+        start = ("each sequence starts at its scene's frame 0 (frames before the first "
+                 "detection would repeat its box, a later frame's: offline)")
+    flow = ("the speed proxy of a sequence's first frame, which has no earlier frame, is 0"
+            if c["first_flow"] == "zero" else
+            "frame 0's speed proxy is the flow from frame 0 to 1 (offline)")
+    online = ("Every feature of frame t reads frames up to t only: "
+              if c.get("online", False) else
+              "**Not online** (this run repeats an earlier construction): ")
+    return (f"{online}Kalman filtering, {_GAP_FILL_TEXT[c['gap_fill']]}; {start}; {flow}; "
+            "see `pystanfldcrf.simulated.scenes.FeatureConstruction`.")
+
+
 def setup_lines(p: dict) -> list[str]:
     """Cameras, scenes, perception and the simulator's parameters."""
     pr, sim = p["protocol"], p["protocol"]["simulation"]
@@ -194,8 +227,8 @@ def setup_lines(p: dict) -> list[str]:
         "- Perception from the rendered frames, noisy detections and the calibration only: "
         f"pedestrian boxes of camera A ({100 * pr['observed_fraction_mean']:.1f}% of frames "
         "detected; both cameras see the pedestrian from about 20 m, and one fixed camera keeps the"
-        " image direction of a crossing the same in every sequence), Kalman smoothing + "
-        "interpolation, motion (27) and spatial context from the road mask (3); vehicle context "
+        " image direction of a crossing the same in every sequence), Kalman filtering, "
+        "motion (27) and spatial context from the road mask (3); vehicle context "
         "ncl/ncr/nclf/ncrf merged from both cameras (`pystanfldcrf.simulated.context`): each "
         "vehicle's distance along the road from the depth lines of the camera that sees it (lines "
         f"across the road at {'/'.join(f'{d:g}' for d in sim['depth_line_distances'])} m from each "
@@ -206,6 +239,7 @@ def setup_lines(p: dict) -> list[str]:
         "from that camera's calibrated direction, its speed proxy from Farneback optical flow in "
         "its box; per side the nearest vehicle of either camera, approaching or already past (the "
         "paper's definition).",
+        f"- {construction_text(pr)}",
         *(_beyond_lines() if "FLDCRF-mtn+spa+vta" in pr["systems_planned"] else []),
         f"- Of the {crit['n']} stopping pedestrians, {crit['near_lane']['n']} stopped for a "
         "near-lane vehicle (seen at the decision by camera A / B / any: "
