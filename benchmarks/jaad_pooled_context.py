@@ -1,0 +1,179 @@
+"""Which vehicle-context columns, on the inner cross-validation of several draws at once.
+
+Run:  .venv/bin/python benchmarks/jaad_pooled_context.py [--seeds 0,1,2,3,4,5] [--jobs 2]
+          [--out reports/jaad/context_pooled.md]
+
+The five earlier selections (reports/jaad/NOTES.md) each ran on the inner CV of one draw
+(seed 0), where a track-age spread of 15 standing sequences moves by tens of points from
+draw to draw (replication.md). This round measures the vehicle context's columns on the
+inner CV of every draw of ``--seeds`` (the paper draws of ``benchmarks/jaad_replication.py``,
+present rules), the rest of the design as the systems' (FLDCRF 1/1, the systems' motion
+columns, sequence weights and transition prior, filtered from the track's start). The outer
+test parts play no part.
+
+Variants (fixed before the run): ``ego_dep`` and the three ego-velocity columns (the
+systems' mtn+veh); the ego velocity without ``ego_dep``; ``ego_dep`` without the ego
+velocity; no vehicle context (mtn; a reference, not eligible: issue 13's bound is on the
+context system). Rule (fixed before the run): the training-design rule of
+``jaad_diagnostics.py`` on the mean over the draws of each variant's inner summary (at least
+60 % mean balanced accuracy over the paper's six windows, then the smallest larger-of-the-two
+age spreads, crossing and standing, variants within 1 point tied, the tie to the higher
+balanced accuracy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+import jaad_diagnostics as jd  # benchmarks/, the script's own folder
+import numpy as np
+
+from pystanfldcrf.evaluation import WINDOWS, nested_folds
+from pystanfldcrf.features import EGO_COLUMNS
+from pystanfldcrf.jaad import protocol as jp
+from pystanfldcrf.jaad.features import system_columns, track_table
+from pystanfldcrf.jaad.report import analysis as ja
+from pystanfldcrf.machine import machine_description
+
+#: variant name -> which vehicle-context columns it keeps
+VARIANTS: dict[str, list[str]] = {
+    "ego_dep + ego velocity (systems)": EGO_COLUMNS,
+    "ego velocity": [c for c in EGO_COLUMNS if c != "ego_dep"],
+    "ego_dep": ["ego_dep"],
+    "none (mtn, reference)": [],
+}
+REFERENCE = "none (mtn, reference)"
+
+
+def variant_columns(table, keep: list[str]) -> list[str]:
+    """The systems' mtn+veh columns of ``table`` with only ``keep`` of the ego columns."""
+    return [c for c in system_columns("mtn+veh", table.columns)
+            if c not in EGO_COLUMNS or c in keep]
+
+
+def draw_round(seed: int, jobs: int, jaad) -> dict[str, dict]:
+    """Inner summaries (``jd.inner_summary``) of every variant on one draw."""
+    prep = jp.prepare_sequences(jaad, "paper", False, seed)
+    seqs = prep.sequences
+    starts = {s.id: int(s.start) for s in seqs}
+    plan = nested_folds([s.video for s in seqs], [s.type for s in seqs], 5, 4, seed)
+    inner_parts = [(tr, va) for fold in plan for tr, va in fold.inner]
+    tables = {s.id: track_table(s) for s in seqs}
+    out = {}
+    for name, keep in VARIANTS.items():
+        X, H = [], []
+        for s in seqs:
+            x = tables[s.id][variant_columns(tables[s.id], keep)].to_numpy(float)
+            X.append(x[s.start:s.stop])
+            H.append(x[:s.start])
+        t0 = time.perf_counter()
+        preds = jd.predict_parts(seqs, X, inner_parts, 1, 1, jobs, jp.JAAD_TRANSITION_SIGMA2,
+                                 jp.JAAD_SEQUENCE_WEIGHTS,
+                                 H if jp.FILTER_FROM == "track" else None)
+        out[name] = jd.inner_summary(seqs, plan, preds, starts)
+        print(f"seed {seed} {name}: balanced {out[name]['balanced']:.1f}, spreads "
+              f"{out[name]['spread']} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+    return out
+
+
+def pooled(per_draw: dict[int, dict[str, dict]]) -> dict[str, dict]:
+    """Per variant, the mean over the draws of the balanced accuracy, of each spread and of
+    each type's accuracy per age bin (bins present on every draw)."""
+    out = {}
+    for name in VARIANTS:
+        rs = [per_draw[s][name] for s in per_draw]
+        ages = {t: {b: float(np.mean([r["ages"][t][b] for r in rs]))
+                    for b in ja.AGE_BINS if all(b in r["ages"].get(t, {}) for r in rs)}
+                for t in ("crossing", "standing")}
+        out[name] = {"balanced": float(np.mean([r["balanced"] for r in rs])),
+                     "balanced_windows": {w: float(np.mean([r["balanced_windows"][w]
+                                                            for r in rs])) for w in WINDOWS},
+                     "spread": {t: float(np.mean([r["spread"][t] for r in rs]))
+                                for t in ("crossing", "standing")},
+                     "ages": ages}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
+    ap.add_argument("--seeds", default="0,1,2,3,4,5", help="draws (default 0-5)")
+    ap.add_argument("--jobs", type=int, default=1, help="parallel fits (default 1)")
+    ap.add_argument("--out", type=Path, default=Path("reports/jaad/context_pooled.md"))
+    args = ap.parse_args(argv)
+    try:
+        seeds = [int(v) for v in args.seeds.split(",")]
+    except ValueError:
+        ap.error(f"--seeds: comma-separated integers, got {args.seeds!r}")
+    logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
+    t0 = time.perf_counter()
+    per_draw = {seed: draw_round(seed, args.jobs, args.jaad) for seed in seeds}
+    mean = pooled(per_draw)
+    eligible = {k: v for k, v in mean.items() if k != REFERENCE}
+    chosen = jd.choose_training(eligible)
+    wall = time.perf_counter() - t0
+    lines = ["# JAAD: the vehicle-context columns on the inner CV of several draws", "",
+             f"Command: `.venv/bin/python benchmarks/jaad_pooled_context.py --seeds "
+             f"{args.seeds} --jobs {args.jobs} --out {args.out}` ({wall / 60:.1f} min). "
+             f"Machine: {machine_description()}.", "",
+             "Module docstring of `benchmarks/jaad_pooled_context.py`: variants and rule, "
+             "fixed before the run; inner validation parts of the 5 outer training parts of "
+             f"each draw (seeds {args.seeds}, paper draws, present rules); outer test parts "
+             "not used. Balanced = mean of the four per-type accuracies, mean over the six "
+             "windows; spreads = crossing / standing track-age spreads (bins >= "
+             f"{ja.AGE_MIN_FRAMES} frames), mean over the outer training parts.", "",
+             "## Mean over the draws", "",
+             "Last column: the spreads of the accuracies averaged over the draws' outer "
+             "training parts first (bins 10-19 to 60+); a max - min of noisy bins is larger "
+             "than that of their means, so the gap between the two shows how much of a "
+             "spread on one pool is noise.", "",
+             "| variant | balanced | spread crossing | spread standing | larger | spreads of "
+             "the mean accuracies |", "|---|---|---|---|---|---|"]
+    for name, r in mean.items():
+        mark = " **(chosen)**" if name == chosen else (
+            " (not eligible)" if name == REFERENCE else "")
+        of_means = " / ".join(
+            f"{ja.value_spread(v for b, v in r['ages'][t].items() if b != ja.AGE_BINS[0]):.1f}"
+            for t in ("crossing", "standing"))
+        lines.append(f"| {name}{mark} | {r['balanced']:.1f} | {r['spread']['crossing']:.1f} "
+                     f"| {r['spread']['standing']:.1f} | {max(r['spread'].values()):.1f} | "
+                     f"{of_means} |")
+    lines += ["", "Lean and balanced accuracy by track age (mean over the draws of the "
+              "inner-validation accuracies; `jaad.report.analysis.lean_and_balance`; bin 0-9 "
+              "left out: it holds only each sequence's first frame, age 9):", "",
+              "| variant | part | " + " | ".join(ja.AGE_BINS) + " | spread |",
+              "|" + "---|" * (len(ja.AGE_BINS) + 3)]
+    for name, r in mean.items():
+        ages = {t: {b: {"accuracy": v, "n": ja.AGE_MIN_FRAMES} for b, v in r["ages"][t].items()
+                    if b != ja.AGE_BINS[0]} for t in r["ages"]}
+        parts = ja.lean_and_balance(ages)
+        for part in ("lean", "balanced"):
+            vals = {b: p[part] for b, p in parts.items()}
+            spread = ja.value_spread(vals.values())
+            lines.append(f"| {name} | {part} | " + " | ".join(
+                f"{vals[b]:.0f}" if b in vals else "-" for b in ja.AGE_BINS)
+                + f" | {'-' if spread is None else f'{spread:.1f}'} |")
+    lines += ["", "## Per draw", "", "| seed | variant | balanced | spread crossing | "
+              "spread standing |", "|---|---|---|---|---|"]
+    for seed, rs in per_draw.items():
+        for name, r in rs.items():
+            lines.append(f"| {seed} | {name} | {r['balanced']:.1f} | "
+                         f"{r['spread']['crossing']:.1f} | {r['spread']['standing']:.1f} |")
+    floor = ("" if any(r["balanced"] >= jd.TRAINING_FLOOR for r in eligible.values()) else
+             f" No eligible variant reaches the rule's floor of {jd.TRAINING_FLOOR:g} % mean "
+             "balanced accuracy, so the rule compares them all (as "
+             "`jaad_diagnostics.choose_training` does).")
+    lines += ["", f"Chosen by the rule: **{chosen}** (mean balanced "
+              f"{mean[chosen]['balanced']:.1f} %, larger spread "
+              f"{max(mean[chosen]['spread'].values()):.1f}).{floor}", ""]
+    jd.write_report(args.out, lines)
+    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
