@@ -166,18 +166,18 @@ def scene_features(scene: Scene, construction: FeatureConstruction | None = None
     one row per frame from the sequence's first frame (:func:`sequence_start`; ``frame``
     counts from it), built by ``construction`` (default: the online
     :class:`FeatureConstruction`)."""
-    c = FeatureConstruction() if construction is None else construction
+    how = FeatureConstruction() if construction is None else construction
     if any(v.frames is None for v in scene.views):
         raise ValueError(f"scene {scene.kind}/{scene.seed}: the vehicle context needs rendered "
                          "frames (simulate_scene(..., render=True))")
-    scene = cut_scene(scene, sequence_start(scene, c.track_start))
+    scene = cut_scene(scene, sequence_start(scene, how.track_start))
     view = scene.views[PEDESTRIAN_CAMERA]
     cam = view.camera
     table = track_features(view.ped_boxes, view.ped_observed,
                            camera=Camera(cam.fx, cam.fy, cam.cx, cam.cy),
-                           road_masks=view.road_mask, gap_fill=c.gap_fill)
-    per_camera = [camera_vehicle_offsets(v, scene.fps, gap_fill=c.gap_fill,
-                                         start=c.track_start, first_flow=c.first_flow)
+                           road_masks=view.road_mask, gap_fill=how.gap_fill)
+    per_camera = [camera_vehicle_offsets(v, scene.fps, gap_fill=how.gap_fill,
+                                         start=how.track_start, first_flow=how.first_flow)
                   for v in scene.views]
     merged = merged_vehicle_context(per_camera)
     for j, c in enumerate(VEHICLE_COLUMNS):
