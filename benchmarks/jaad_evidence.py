@@ -19,6 +19,13 @@ systems' rules and features):
 2. *Outer-test accuracy by size within age* (the committed records of
    ``--report``/systems, read only): crossing and standing accuracy per track-age bin and
    box-height bin, for FLDCRF-(mtn) and FLDCRF-(mtn+veh).
+3. *Does a longer window tell more?* (features only): the AUC of the systems' lateral
+   speed against a net lateral speed over the last N frames, |sum of the box's scaled
+   lateral displacements (``features.motion.scaled_lateral_displacement``, mean of the 9
+   points)| / N, N = 5 ... 45 (fewer at a track's start), per height and age bin; on the
+   paper draw and pooled over the paper draws of seeds 0-2. If far pedestrians' frames
+   told little because of the boxes' jitter, a longer window would tell more: the jitter
+   of a net displacement does not grow with N while the walk does.
 """
 
 from __future__ import annotations
@@ -35,7 +42,9 @@ import pandas as pd
 from pystanfldcrf import atomic
 from pystanfldcrf.evaluation import aligned_table, records
 from pystanfldcrf.features import SPEED_COLUMNS
+from pystanfldcrf.features.motion import scaled_lateral_displacement
 from pystanfldcrf.jaad import protocol as jp
+from pystanfldcrf.jaad.camera import approximate_camera
 from pystanfldcrf.jaad.features import track_table
 from pystanfldcrf.jaad.report.analysis import AGE_BINS, AGE_MIN_FRAMES, age_bin_index, auc
 from pystanfldcrf.machine import machine_description
@@ -62,6 +71,65 @@ def evidence_frames(seqs, tables: dict) -> pd.DataFrame:
     df = pd.concat(rows, ignore_index=True)
     df["height_bin"] = pd.cut(df["height"], HEIGHTS, labels=False, right=False)
     return df
+
+
+#: windows (frames) of the net lateral speeds of section 3, and the draws it pools
+NET_WINDOWS = (5, 10, 15, 30, 45)
+WINDOW_SEEDS = (0, 1, 2)
+#: track-age bins of section 3 (20 frames each, the last open)
+WIDE_AGE_BINS = ("0-19", "20-39", "40-59", "60+")
+
+
+def net_speeds(boxes: np.ndarray, camera, windows=NET_WINDOWS) -> np.ndarray:
+    """(T, len(windows)) net lateral speeds of a (T, 4) track: per frame t and window N,
+    |sum of the scaled lateral displacements (mean of the 9 points) into frames
+    t-n+1 .. t| / n with n = min(N, t) (body heights per frame; 0 at t = 0)."""
+    disp = np.r_[0.0, scaled_lateral_displacement(boxes, camera).mean(axis=1)]
+    total = np.cumsum(disp)
+    t = np.arange(len(disp))
+    out = np.zeros((len(disp), len(windows)))
+    for j, w in enumerate(windows):
+        n = np.minimum(w, t)
+        out[:, j] = np.where(n > 0, np.abs(total - total[t - n]) / np.maximum(n, 1), 0.0)
+    return out
+
+
+def window_frames(seeds, jaad) -> pd.DataFrame:
+    """Crossing and standing sequence frames of the paper draws of ``seeds``: height bin,
+    wide age bin, the systems' lateral speed and the net speeds of :data:`NET_WINDOWS`."""
+    rows = []
+    for seed in seeds:
+        prep = jp.prepare_sequences(jaad, "paper", False, seed)
+        for s in prep.sequences:
+            if s.type not in TYPES:
+                continue
+            tab = track_table(s)
+            boxes = tab[["x1", "y1", "x2", "y2"]].to_numpy(float)
+            net = net_speeds(boxes, approximate_camera(*s.image_size))
+            h = boxes[:, 3] - boxes[:, 1]
+            frame = pd.DataFrame({"type": s.type, "height": h,
+                                  "age_bin": np.minimum(np.arange(len(h)) // 20, 3),
+                                  "speed": tab[SPEED_COLUMNS].to_numpy(float).mean(axis=1)})
+            for j, w in enumerate(NET_WINDOWS):
+                frame[f"net{w}"] = net[:, j]
+            rows.append(frame.iloc[s.start:s.stop])
+    df = pd.concat(rows, ignore_index=True)
+    df["height_bin"] = pd.cut(df["height"], HEIGHTS, labels=False, right=False)
+    return df
+
+
+def window_rows(df: pd.DataFrame, key: str, labels, what: str) -> list[str]:
+    """Per bin of ``key``: frames and the AUC of the lateral speed and of each net speed."""
+    lines = []
+    for b, label in enumerate(labels):
+        sub = df[df[key] == b]
+        c, s = (sub[sub["type"] == t] for t in TYPES)
+        if min(len(c), len(s)) == 0:
+            continue
+        cells = [f"{auc(c[k].to_numpy(), s[k].to_numpy()):.2f}"
+                 for k in ["speed"] + [f"net{w}" for w in NET_WINDOWS]]
+        lines.append(f"| {what} | {label} | {len(c)} / {len(s)} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def evidence_rows(df: pd.DataFrame, key: str, labels) -> list[str]:
@@ -156,6 +224,23 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         table = aligned_table(got[1])[["seq", "frame", "correct"]]
         lines += accuracy_rows(df.merge(table, on=["seq", "frame"], how="inner"), name)
+    head3 = ("| draws | bin | frames crossing / standing | AUC lateral speed (10-frame fit) | "
+             + " | ".join(f"AUC net {w} frames" for w in NET_WINDOWS) + " |")
+    pooled = window_frames(WINDOW_SEEDS, args.jaad)
+    own = window_frames((jp.DESIGN_SEED,), args.jaad)
+    seeds_text = ", ".join(map(str, WINDOW_SEEDS))
+    lines += ["", "## 3. Does a longer window tell more?", "",
+              "AUC crossing vs standing frames of the systems' lateral speed (mean of the 9 "
+              "|a0|, the degree-2 fit's end point over 10 frames) and of the net lateral "
+              "speed over the last N frames (module docstring, section 3); the paper draw "
+              f"(seed {jp.DESIGN_SEED}) and the paper draws of seeds {seeds_text} pooled.", "",
+              "By filtered box height:", "", head3, "|" + "---|" * (len(NET_WINDOWS) + 4),
+              *window_rows(own, "height_bin", HEIGHT_LABELS, f"seed {jp.DESIGN_SEED}"),
+              *window_rows(pooled, "height_bin", HEIGHT_LABELS, f"seeds {seeds_text}"), "",
+              "By track age (20-frame bins):", "", head3,
+              "|" + "---|" * (len(NET_WINDOWS) + 4),
+              *window_rows(own, "age_bin", WIDE_AGE_BINS, f"seed {jp.DESIGN_SEED}"),
+              *window_rows(pooled, "age_bin", WIDE_AGE_BINS, f"seeds {seeds_text}")]
     lines += ["", f"({(time.perf_counter() - t0) / 60:.1f} min)", ""]
     atomic.write_text(args.out, "\n".join(lines))
     print(f"wrote {args.out}", file=sys.stderr)
