@@ -219,7 +219,9 @@ def windows_section(runs: dict) -> list[str]:
         for k, r in runs.items()) + ".", ""]
 
 
-def balanced_section(runs: dict) -> list[str]:
+def balanced_section(runs: dict, design_ids: list[str] | None = None) -> list[str]:
+    """The balanced accuracy and context-gain table (``design_ids``: the draw whose inner
+    CV chose the design, when the rules have changed it since, for the overlap)."""
     """Balanced accuracy, the vehicle context's gain and the selected settings per run."""
     paper_runs = [r for r in runs.values() if r["mode"] == "paper"]
     lines = ["## Balanced accuracy and the vehicle context", "",
@@ -242,10 +244,13 @@ def balanced_section(runs: dict) -> list[str]:
         bal = {r["seed"]: r["systems"][MAIN]["balanced"]["2-0"] for r in paper_runs}
         other = [v for k, v in bal.items() if k != DESIGN_SEED]
         if DESIGN_SEED in bal and other:
-            whose = ("whose inner CV chose the design" if protocol.rules.TRACK_START
-                     == protocol.DESIGN_TRACK_START else "most of whose sequences were in "
-                     "the draw whose inner CV chose the design, under the rules of that time: "
-                     "the README says how many")
+            own = next((r for r in paper_runs if r["seed"] == DESIGN_SEED), None)
+            if design_ids is None or own is None:
+                whose = "whose inner CV chose the design"
+            else:
+                shared = len(set(own["ids"]) & set(design_ids))
+                whose = (f"{shared} of whose {len(own['ids'])} sequences were in the draw "
+                         "whose inner CV chose the design, under the rules of that time")
             lines += ["", f"- seed {DESIGN_SEED} (the committed report's draw, {whose}) is "
                           f"above {sum(bal[DESIGN_SEED] > v for v in other)}"
                           f" of the {len(other)} other draws on balanced 2-0 s; the others "
@@ -303,7 +308,8 @@ def design_text(design: dict) -> str:
             f"`{family['sequence_weights']}`")
 
 
-def report(runs: dict, command: str, committed: Path, quick: bool = False) -> list[str]:
+def report(runs: dict, command: str, committed: Path, quick: bool = False,
+           design_ids: list[str] | None = None) -> list[str]:
     lines = ["# JAAD: the committed design on other draws and folds", "",
              *(["**Quick smoke run (reduced protocol and sequences): not the report.**", ""]
                if quick else []),
@@ -319,7 +325,8 @@ def report(runs: dict, command: str, committed: Path, quick: bool = False) -> li
              "chosen from them. The committed report (seed 0) stays the issue's measurement.",
              "", "Design of every run (`pystanfldcrf.jaad.protocol.system_design()`; runs of "
              "an earlier design are left out): " + design_text(protocol.system_design()) + ".",
-             "", *spread_section(runs), *windows_section(runs), *balanced_section(runs),
+             "", *spread_section(runs), *windows_section(runs),
+             *balanced_section(runs, design_ids),
              *static_section(runs)]
     check = committed_check(runs, committed)
     if check:
@@ -359,6 +366,8 @@ def main(argv: list[str] | None = None) -> int:
     given = argv if argv is not None else sys.argv[1:]
     command = " ".join([".venv/bin/python benchmarks/jaad_replication.py", *given])
     t0 = time.perf_counter()
+    design_ids = (None if args.quick else protocol.design_draw_ids(
+        protocol.prepare_sequences(args.jaad, "paper", False, DESIGN_SEED)))
     for mode, seed in plan:
         systems = SYSTEMS + ((STATIC,) if args.static and mode == "paper" else ())
         run = run_one(mode, seed, args.jobs, args.records, args.jaad, progress, args.quick,
@@ -370,7 +379,8 @@ def main(argv: list[str] | None = None) -> int:
         ordered = dict(sorted(runs.items(), key=lambda kv: (kv[1]["mode"] != "paper",
                                                            kv[1]["seed"])))
         atomic.write_text(store, json.dumps({"command": command, "runs": ordered}, indent=1))
-        lines = report(ordered, command, args.out.parent / "results.json", args.quick)
+        lines = report(ordered, command, args.out.parent / "results.json", args.quick,
+                       design_ids)
         plot_binned_accuracy({k: r["systems"][MAIN]["ages"] for k, r in ordered.items()},
                              AGE_BINS, args.out.with_name(PLOT_NAME),
                              f"{MAIN}, outer-test accuracy by track age, one line per run "

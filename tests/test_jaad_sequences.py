@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from test_jaad_loader import typed_track, write_jaad, write_video
@@ -287,5 +289,9 @@ def test_design_draw_ids_is_the_draw_under_the_rule_of_its_time(tmp_path, monkey
     late = "video_0009/0_1_1b/crossing@90"
     design = P.design_draw_ids(prep, cache_dir=tmp_path / "c")
     assert late in design and late not in [s.id for s in prep.sequences]
+    # from the annotations prep holds, or loaded again when it holds none: the same draw
+    assert prep.annotations is not None
+    reloaded = dataclasses.replace(prep, annotations=None)
+    assert P.design_draw_ids(reloaded, cache_dir=tmp_path / "c") == design
     monkeypatch.setattr(P.rules, "TRACK_START", P.DESIGN_TRACK_START)
     assert P.design_draw_ids(prep, cache_dir=tmp_path / "c") is None

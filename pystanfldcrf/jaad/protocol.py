@@ -68,6 +68,8 @@ class PreparedSequences:
     root: str
     tables: dict = field(default_factory=dict)
     late_tracks: int = 0  # tracks cut to their first observed frame (rule 1)
+    #: the loaded annotations the sequences were built from (for design_draw_ids)
+    annotations: object = field(default=None, repr=False, compare=False)
 
 
 def prepare_sequences(data=None, mode: str = "paper", quick: bool = False, seed: int = 0,
@@ -90,7 +92,7 @@ def prepare_sequences(data=None, mode: str = "paper", quick: bool = False, seed:
         raise ValueError(f"no eligible sequence in {ann.root}")
     return PreparedSequences(used, rules.type_counts(used), counts["eligible"],
                              counts["candidates"], counts["tracks"], mode, quick, str(ann.root),
-                             late_tracks=counts["late_tracks"])
+                             late_tracks=counts["late_tracks"], annotations=ann)
 
 
 def run_system(prep: PreparedSequences, model: str, feature_set: str, *, jobs: int = 1,
@@ -125,8 +127,9 @@ def design_draw_ids(prep: PreparedSequences, cache_dir=None) -> list[str] | None
     is not a full paper draw."""
     if rules.TRACK_START == DESIGN_TRACK_START or prep.mode != "paper" or prep.quick:
         return None
-    seqs, _ = rules.build_sequences(load_jaad(prep.root, cache_dir=cache_dir),
-                                    track_start=DESIGN_TRACK_START)
+    ann = (prep.annotations if prep.annotations is not None
+           else load_jaad(prep.root, cache_dir=cache_dir))
+    seqs, _ = rules.build_sequences(ann, track_start=DESIGN_TRACK_START)
     return [s.id for s in rules.select_sequences(seqs, "paper", DESIGN_SEED)]
 
 
