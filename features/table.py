@@ -167,8 +167,9 @@ def track_features(
     * "veh", NTU style: ``vehicles`` (per frame a (V_t, 4) array of vehicle boxes, V_t may
       be 0; or a (T, V, 4) array; all-NaN rows are vehicles not visible in that frame) plus
       speed proxies, either ``vehicle_flows`` (per frame a (V_t,) array matching the rows of
-      ``vehicles``) or ``frames`` (T images; Farneback flow from frame t-1 to t, frame 0
-      uses 0 -> 1, pedestrian box excluded) -> ``ncl, ncr, nclf, ncrf``.
+      ``vehicles``) or ``frames`` (T images; Farneback flow from frame t-1 to t,
+      pedestrian box excluded; 0 in frame 0, which has no frame before it: reading frame 1
+      there would not be online) -> ``ncl, ncr, nclf, ncrf``.
       Depths from ``depth_lines`` (box bottom centres), else from box heights with
       ``person_height`` / ``vehicle_height`` and the camera.
     * "veh", JAAD style: ``ego_labels`` (one ego-vehicle action label per frame) ->
@@ -292,13 +293,10 @@ def _ntu_context(ped: np.ndarray, vehicles: list, vehicle_flows, frames, depth_l
                                  f"{len(present[t])} vehicles")
             flows.append(f[present[t]])
     elif frames is not None:
-        if n < 2:
-            raise ValueError("frames: flow needs at least two frames")
         grays = [to_gray(f, f"frames[{t}]") for t, f in enumerate(frames)]
-        flows = []
-        for t in range(n):
-            a, b = (0, 1) if t == 0 else (t - 1, t)
-            flows.append(flow_speeds(grays[a], grays[b], vboxes[t], [ped[t]]))
+        flows = [np.zeros(len(vboxes[0]))]  # frame 0: no earlier frame, no motion measured
+        for t in range(1, n):
+            flows.append(flow_speeds(grays[t - 1], grays[t], vboxes[t], [ped[t]]))
     else:
         raise ValueError("vehicles given without vehicle_flows or frames: nclf / ncrf need the "
                          "vehicles' speed proxies")

@@ -100,9 +100,16 @@ def test_vehicle_speeds_from_rendered_frames():
     boxes = ped_boxes()[:n]
     table = track_features(boxes, camera=CAM, vehicles=vehicles, frames=frames,
                            depth_lines=LINES)
-    np.testing.assert_allclose(table["ncrf"], 2.0, rtol=0.15)
+    np.testing.assert_allclose(table["ncrf"][1:], 2.0, rtol=0.15)
+    assert table["ncrf"][0] == 0.0  # frame 0 has no earlier frame: no motion measured yet
     np.testing.assert_array_equal(table["ncl"], -1.0)
     np.testing.assert_array_equal(table["nclf"], 0.0)
+    # online: frame t's context does not change when the later frames do
+    later = [f if t < 3 else np.roll(f, 7, axis=1) for t, f in enumerate(frames)]
+    other = track_features(boxes, camera=CAM, vehicles=vehicles, frames=later,
+                           depth_lines=LINES)
+    np.testing.assert_array_equal(other["ncrf"][:3], table["ncrf"][:3])
+    assert not np.allclose(other["ncrf"][3:], table["ncrf"][3:])
 
 
 def test_jaad_style_inputs_give_ego_and_static_context():
