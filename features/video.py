@@ -17,7 +17,7 @@ The calibration file is JSON with optional keys::
      "person_height": 1.7, "vehicle_height": 1.5}
 
 The vehicles' speed proxies come from one Farneback flow field per frame (from the
-previous frame; the first frame uses the flow to the second) over the vehicles' boxes
+previous frame; 0 in the video's first frame, which has none) over the vehicles' boxes
 (:func:`~pystanfldcrf.features.flow.flow_speeds`), with all pedestrian boxes of the frame
 excluded.
 """
@@ -177,11 +177,9 @@ def video_features(
             gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
             if gray.shape != (height, width):
                 raise ValueError(f"video {video}: frame {frame_no} has size {gray.shape[::-1]}")
-            if prev is not None:
-                for f in ((1, frame_no) if frame_no == 2 else (frame_no,)):
-                    if f in veh_by_frame:
-                        veh_flow[f] = flow_speeds(prev, gray, veh_by_frame[f],
-                                                  ped_by_frame.get(f, np.zeros((0, 4))))
+            if prev is not None and frame_no in veh_by_frame:
+                veh_flow[frame_no] = flow_speeds(prev, gray, veh_by_frame[frame_no],
+                                                 ped_by_frame.get(frame_no, np.zeros((0, 4))))
             prev = gray
             if on_frame is not None:
                 on_frame(1)
@@ -190,8 +188,8 @@ def video_features(
     if frame_no < last:
         raise ValueError(f"video {video}: detections reach frame {last} but the video has "
                          f"{frame_no} frame(s)")
-    for f in veh_by_frame:
-        veh_flow.setdefault(f, np.zeros(len(veh_by_frame[f])))  # single-frame video
+    for f in veh_by_frame:  # the video's first frame: no earlier frame, no motion measured
+        veh_flow.setdefault(f, np.zeros(len(veh_by_frame[f])))
 
     static_mask = as_mask(road_mask, (width, height)) if road_mask is not None \
         else calib["road_mask"]

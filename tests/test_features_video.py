@@ -60,7 +60,8 @@ def test_features_command_writes_per_frame_features(tmp_path, capsys):
     assert table["observed"].tolist() == [t != 5 for t in range(N)]
     assert {"ncl", "ncr", "nclf", "ncrf", "spa_below", "mtn_a0_0"} <= set(table.columns)
     # the car is right of the pedestrian, moving 3 px/frame; nothing on the left
-    np.testing.assert_allclose(table["ncrf"], 3.0, rtol=0.2)
+    np.testing.assert_allclose(table["ncrf"].iloc[1:], 3.0, rtol=0.2)
+    assert table["ncrf"].iloc[0] == 0.0  # the video's first frame: no earlier frame
     np.testing.assert_allclose(table["ncr"], 3.0, atol=0.3)  # car at 15 m, pedestrian 12 m
     assert (table["ncl"] == -1).all() and (table["nclf"] == 0).all()
     assert (table["spa_below"] == 1).all()
