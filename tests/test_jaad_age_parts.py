@@ -78,3 +78,28 @@ def test_best_balanced_accuracy_is_the_best_of_every_threshold():
     assert analysis.best_balanced_accuracy([0.5] * 3, [0.5] * 4) == pytest.approx(50.0)
     with pytest.raises(ValueError, match="pos and neg"):
         analysis.best_balanced_accuracy([], [0.1])
+
+
+def _age_bound_module():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "jaad_age_bound.py"
+    spec = importlib.util.spec_from_file_location("jaad_age_bound", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_age_bound_gap_is_strongest_as_it_is_minus_weakest_best_threshold():
+    bound = _age_bound_module()
+    # bin "10-19": scores that no threshold separates well; bin "60+": separated at 0.5
+    weak_pos, weak_neg = np.array([0.3, 0.4, 0.6, 0.2]), np.array([0.35, 0.45, 0.1, 0.7])
+    strong_pos, strong_neg = np.array([0.9, 0.8, 0.7, 0.6]), np.array([0.1, 0.2, 0.3, 0.4])
+    rows, s = bound.bound_rows("X", {"10-19": (weak_pos, weak_neg),
+                                     "60+": (strong_pos, strong_neg)})
+    assert s["strongest"] == "60+" and s["has"] == pytest.approx(100.0)
+    best_weak = analysis.best_balanced_accuracy(weak_pos, weak_neg)
+    assert s["weakest"] == "10-19" and s["best"] == pytest.approx(best_weak)
+    assert s["gap"] == pytest.approx(100.0 - best_weak)
+    assert len(rows) == 3 and rows[0].startswith("| X | AUC |")
