@@ -84,6 +84,7 @@ import sys
 import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -921,20 +922,20 @@ def _choice_depth_text(key) -> str:
     return f"{choice} | {'ego_dep' if depth else 'none'}"
 
 
-def design_round(args, seqs, plan, layers, states, starts, variants) -> dict:
-    """Score each variant (key -> (tables by sequence id, depth kept)) on the inner CV:
-    FLDCRF fitted with the systems' training design on every inner training part,
-    filtered on the inner validation parts; :func:`inner_summary` per key."""
+def design_round(jobs: int, seqs, plan, layers, states, starts, variants) -> dict:
+    """Score each variant (key -> (tables by sequence id, columns: table -> the columns it
+    uses)) on the inner CV: FLDCRF fitted with the systems' training design on every inner
+    training part, filtered on the inner validation parts; :func:`inner_summary` per key."""
     inner_parts = [(tr, va) for fold in plan for tr, va in fold.inner]
     results = {}
-    for key, (tables, depth) in variants.items():
+    for key, (tables, columns) in variants.items():
         X, H = [], []
         for s in seqs:
-            x = tables[s.id][context_columns(tables[s.id], depth)].to_numpy(float)
+            x = tables[s.id][columns(tables[s.id])].to_numpy(float)
             X.append(x[s.start:s.stop])
             H.append(x[:s.start])
         t0 = time.perf_counter()
-        preds = predict_parts(seqs, X, inner_parts, layers, states, args.jobs,
+        preds = predict_parts(seqs, X, inner_parts, layers, states, jobs,
                               JAAD_TRANSITION_SIGMA2, JAAD_SEQUENCE_WEIGHTS,
                               H if jp.FILTER_FROM == "track" else None)
         results[key] = inner_summary(seqs, plan, preds, starts)
@@ -1003,8 +1004,9 @@ def context_design(args, seqs, plan, layers, states, starts, t_start) -> int:
     for encoding in CONTEXT_ENCODINGS:
         tables = {s.id: track_table(s, ego_encoding=encoding, gap_fill="interpolate")
                   for s in seqs}
-        variants.update({(encoding, depth): (tables, depth) for depth in CONTEXT_DEPTH})
-    results = design_round(args, seqs, plan, layers, states, starts, variants)
+        variants.update({(encoding, depth): (tables, partial(context_columns, depth=depth))
+                         for depth in CONTEXT_DEPTH})
+    results = design_round(args.jobs, seqs, plan, layers, states, starts, variants)
     eligible = [k for k in results if k[0] in CONTEXT_ONLINE]
     chosen = choose_training({k: results[k] for k in eligible})
     wall = time.perf_counter() - t_start
@@ -1038,8 +1040,9 @@ def gaps_design(args, seqs, plan, layers, states, starts, t_start) -> int:
     variants = {}
     for fill in GAP_FILLS:
         tables = {s.id: track_table(s, gap_fill=fill) for s in seqs}
-        variants.update({(fill, depth): (tables, depth) for depth in CONTEXT_DEPTH})
-    results = design_round(args, seqs, plan, layers, states, starts, variants)
+        variants.update({(fill, depth): (tables, partial(context_columns, depth=depth))
+                         for depth in CONTEXT_DEPTH})
+    results = design_round(args.jobs, seqs, plan, layers, states, starts, variants)
     eligible = [k for k in results if k[0] in ONLINE_GAP_FILLS]
     chosen = choose_training({k: results[k] for k in eligible})
     wall = time.perf_counter() - t_start

@@ -27,6 +27,7 @@ import argparse
 import logging
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import jaad_diagnostics as jd  # benchmarks/, the script's own folder
@@ -61,23 +62,12 @@ def draw_round(seed: int, jobs: int, jaad) -> dict[str, dict]:
     seqs = prep.sequences
     starts = {s.id: int(s.start) for s in seqs}
     plan = nested_folds([s.video for s in seqs], [s.type for s in seqs], 5, 4, seed)
-    inner_parts = [(tr, va) for fold in plan for tr, va in fold.inner]
     tables = {s.id: track_table(s) for s in seqs}
-    out = {}
-    for name, keep in VARIANTS.items():
-        X, H = [], []
-        for s in seqs:
-            x = tables[s.id][variant_columns(tables[s.id], keep)].to_numpy(float)
-            X.append(x[s.start:s.stop])
-            H.append(x[:s.start])
-        t0 = time.perf_counter()
-        preds = jd.predict_parts(seqs, X, inner_parts, 1, 1, jobs, jp.JAAD_TRANSITION_SIGMA2,
-                                 jp.JAAD_SEQUENCE_WEIGHTS,
-                                 H if jp.FILTER_FROM == "track" else None)
-        out[name] = jd.inner_summary(seqs, plan, preds, starts)
-        print(f"seed {seed} {name}: balanced {out[name]['balanced']:.1f}, spreads "
-              f"{out[name]['spread']} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
-    return out
+    print(f"seed {seed}:", file=sys.stderr)
+    variants = {(name,): (tables, partial(variant_columns, keep=keep))
+                for name, keep in VARIANTS.items()}
+    results = jd.design_round(jobs, seqs, plan, 1, 1, starts, variants)
+    return {key[0]: r for key, r in results.items()}
 
 
 def pooled(per_draw: dict[int, dict[str, dict]]) -> dict[str, dict]:
