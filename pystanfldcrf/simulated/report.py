@@ -3,6 +3,7 @@ section; every number comes from the payload that also goes to results.json."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from ..evaluation import WINDOWS
@@ -12,6 +13,7 @@ from .analysis import (
     KEY_COMPARISON,
     POSITIVE_CONTEXT_FRACTION,
 )
+from .scenes import OFFLINE_CONSTRUCTION
 
 
 def fmt(v, digits: int = 1) -> str:
@@ -156,8 +158,6 @@ def _beyond_lines() -> list[str]:
     ]
 
 
-#: the feature construction of runs whose payload does not state it (made before it did)
-_OFFLINE = {"gap_fill": "interpolate", "track_start": "scene", "first_flow": "next"}
 _GAP_FILL_TEXT = {
     "predict": "missed boxes filled by the filter's own prediction (at most 15 frames, then "
                "held)",
@@ -168,7 +168,8 @@ _GAP_FILL_TEXT = {
 
 def construction_text(pr: dict) -> str:
     """How the features read the frames, from ``protocol.feature_construction``."""
-    c = pr.get("feature_construction", _OFFLINE)
+    # runs whose payload does not state it were made with the offline construction
+    c = pr.get("feature_construction") or dataclasses.asdict(OFFLINE_CONSTRUCTION)
     cut = pr.get("sequences_cut_at_first_detection")
     if c["track_start"] == "detection":
         start = ("each sequence starts at camera A's first detection of the pedestrian (the "
