@@ -272,6 +272,11 @@ def test_quick_demo_end_to_end(tmp_path, capsys):
         "gap_fill": "predict", "track_start": "detection", "first_flow": "zero", "online": True}
     assert "Every feature of frame t reads frames up to t only" in report
     assert "filter's own prediction" in report and "interpolated" not in report
+    # and the FLDCRF transition prior the systems were fitted with
+    from pystanfldcrf.simulated.experiment import SIM_TRANSITION_SIGMA2
+
+    assert res["protocol"]["transition_sigma2"] == SIM_TRANSITION_SIGMA2
+    assert f"transition weights {SIM_TRANSITION_SIGMA2:g}" in report
 
 
 @pytest.mark.compiler
