@@ -381,3 +381,26 @@ def test_cached_family_stores_each_fit_and_returns_it_unchanged(tmp_path):
         p.write_bytes(b"junk")
     fam.fit_predict({"a": 1}, X, y, X[:1], 5)
     assert len(calls) == 5
+
+
+@pytest.mark.compiler
+def test_a_rerun_from_the_fit_cache_says_so(tmp_path):
+    """The nested protocol keeps every fit; a second run of the same system reads them all,
+    and its record and report say how many, so its time is not taken for the fits'."""
+    from pystanfldcrf.simulated.experiment import ExperimentConfig, run_system
+    from pystanfldcrf.simulated.report import _cache_text
+    from pystanfldcrf.simulated.scenes import scene_seeds, simulate_records
+
+    cfg = ExperimentConfig(n_crossing=6, n_stopping=6, n_outer=2, n_inner=2, quick=True,
+                           settings={"fldcrf": [{"n_layers": 1, "n_states": 1}]},
+                           fit_cache=str(tmp_path / "fits"))
+    records = simulate_records(scene_seeds(6, 6, 0))
+    first = run_system(records, "fldcrf", "mtn", cfg, tmp_path / "a")
+    n_fits = first.entry["n_fits"]
+    assert n_fits == 2 * (2 * 1 + 1)
+    assert first.run["fits_from_cache"] == 0 and _cache_text(first.run, first.entry) == ""
+    assert len(list((tmp_path / "fits").glob("*.npz"))) == n_fits
+    again = run_system(records, "fldcrf", "mtn", cfg, tmp_path / "b")
+    assert again.run["fits_from_cache"] == n_fits
+    assert _cache_text(again.run, again.entry) == f", {n_fits} of {n_fits} fits from the fit cache"
+    assert again.entry["windows"] == first.entry["windows"]

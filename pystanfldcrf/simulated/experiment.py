@@ -91,6 +91,9 @@ class ExperimentConfig:
     #: how the scenes' observations become features (default: online;
     #: ``scenes.OFFLINE_CONSTRUCTION`` repeats the reports made before)
     features: FeatureConstruction = field(default_factory=FeatureConstruction)
+    #: folder of the nested protocol's per-fit cache (default: the build cache's ``fits/``;
+    #: where the fits are kept does not change them, so it is not fingerprinted)
+    fit_cache: str | None = None
 
     @classmethod
     def full(cls, seed: int = 0, jobs: int = 1) -> ExperimentConfig:
@@ -208,10 +211,12 @@ def run_system(records: list[SceneRecord], model: str, feature_set: str,
             logger.info("%s: reused %s", name, record_path(out, name))
             return SystemRun(name, model, feature_set, entry, scored, run, reused=True)
     family = family_of(model, cfg)
+    before = None
     if cfg.n_inner > 0:  # keep every fit of the long protocol: a run cut short resumes per fit
         from ..toolchain import cache_dir
 
-        family = CachedFamily(family, cache_dir() / "fits")
+        family = CachedFamily(family, cfg.fit_cache or cache_dir() / "fits")
+        before = family.stored()
     result = run_nested_cv(family, data, n_outer=cfg.n_outer, n_inner=cfg.n_inner,
                            quick=cfg.quick, jobs=cfg.jobs, seed=cfg.seed, settings=grid,
                            progress=progress, score_window=NTU_MT_WINDOW)
@@ -221,6 +226,8 @@ def run_system(records: list[SceneRecord], model: str, feature_set: str,
     entry["grid"] = grid
     run = {"command": command, "jobs": cfg.jobs,
            "date_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())}
+    if before is not None:  # fits found in the fit cache took the time to read them only
+        run["fits_from_cache"] = max(0, result.n_fits - len(family.stored() - before))
     save_record(out, name, key, entry, result.scored, run)
     return SystemRun(name, model, feature_set, entry, result.scored, run)
 

@@ -59,6 +59,12 @@ class CachedFamily:
     def settings(self, quick: bool) -> list[dict]:
         return self.family.settings(quick)
 
+    def stored(self) -> set[str]:
+        """Keys of the fits stored in ``cache_dir`` now (diff two calls around a run to
+        count the fits it made; the others it read)."""
+        d = Path(self.cache_dir)
+        return {f.stem for f in d.glob("*.npz")} if d.is_dir() else set()
+
     def prepare(self) -> None:
         fn = getattr(self.family, "prepare", None)
         if fn is not None:

@@ -166,6 +166,12 @@ _GAP_FILL_TEXT = {
                    "reads the frame of the next detection: offline)"}
 
 
+def _cache_text(run: dict, entry: dict) -> str:
+    """", k of n fits from the fit cache" for a system run that read some, else ""."""
+    k = run.get("fits_from_cache", 0)
+    return f", {k} of {entry.get('n_fits', '?')} fits from the fit cache" if k else ""
+
+
 def construction_text(pr: dict) -> str:
     """How the features read the frames, from ``protocol.feature_construction``."""
     # runs whose payload does not state it were made with the offline construction
@@ -482,8 +488,14 @@ def report_markdown(p: dict) -> str:
         head += ["Wall time of each system's cross-validation (its run's command and date in "
                  "`systems/`): " + "; ".join(
                      f"{n} {p['systems'][n]['wall_seconds'] / 60:.1f} min (--jobs "
-                     f"{r.get('jobs', '?')}, {r.get('date_utc', '?')} UTC)"
+                     f"{r.get('jobs', '?')}, {r.get('date_utc', '?')} UTC"
+                     f"{_cache_text(r, p['systems'][n])})"
                      for n, r in runs.items()) + f"; {total / 60:.1f} min in all.", ""]
+        if any(r.get("fits_from_cache") for r in runs.values()):
+            head += ["Fits read from the fit cache (`pystanfldcrf.simulated.fitcache`, under "
+                     "the build cache's `fits/`) were made by an earlier run: those systems' "
+                     "times are not the time their fits take (move the cache's `fits/` "
+                     "aside to time them).", ""]
     if missing:
         head += [f"**Incomplete run:** not yet run: {', '.join(missing)} (`--resume` "
                  "finishes it).", ""]
