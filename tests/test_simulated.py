@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -404,3 +405,9 @@ def test_a_rerun_from_the_fit_cache_says_so(tmp_path):
     assert again.run["fits_from_cache"] == n_fits
     assert _cache_text(again.run, again.entry) == f", {n_fits} of {n_fits} fits from the fit cache"
     assert again.entry["windows"] == first.entry["windows"]
+    # without the cache nothing is read or stored
+    fresh = run_system(records, "fldcrf", "mtn",
+                       dataclasses.replace(cfg, cache_fits=False, fit_cache=str(tmp_path / "no")),
+                       tmp_path / "c")
+    assert "fits_from_cache" not in fresh.run and not (tmp_path / "no").exists()
+    assert fresh.entry["windows"] == first.entry["windows"]

@@ -49,6 +49,10 @@ def register(subparsers) -> None:
                         "online rules (missed boxes interpolated towards the next detection, "
                         "frame 0's flow from frame 1, sequences from frame 0), to repeat them; "
                         "its features read later frames")
+    p.add_argument("--no-fit-cache", action="store_true",
+                   help="--full: fit everything afresh and keep no fit in the build cache's "
+                        "fits/ (by default every fit is kept there and read back when the same "
+                        "fit comes again; the report then says how many were read)")
     p.add_argument("--jobs", type=int, default=2,
                    help="parallel processes for simulation and fits (default 2)")
     p.set_defaults(func=run)
@@ -102,6 +106,8 @@ def run(args) -> int:
             print(f"error: --models {args.models!r} names none of fldcrf, lstm",
                   file=sys.stderr)
             return 2
+    if args.no_fit_cache:
+        cfg.cache_fits = False
     if args.offline_features:
         from ..simulated import OFFLINE_CONSTRUCTION
         cfg.features = OFFLINE_CONSTRUCTION

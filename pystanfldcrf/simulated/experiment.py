@@ -94,6 +94,9 @@ class ExperimentConfig:
     #: folder of the nested protocol's per-fit cache (default: the build cache's ``fits/``;
     #: where the fits are kept does not change them, so it is not fingerprinted)
     fit_cache: str | None = None
+    #: keep the nested protocol's fits in ``fit_cache`` (False: fit everything afresh and
+    #: store nothing, e.g. to time the fits)
+    cache_fits: bool = True
 
     @classmethod
     def full(cls, seed: int = 0, jobs: int = 1) -> ExperimentConfig:
@@ -212,7 +215,7 @@ def run_system(records: list[SceneRecord], model: str, feature_set: str,
             return SystemRun(name, model, feature_set, entry, scored, run, reused=True)
     family = family_of(model, cfg)
     before = None
-    if cfg.n_inner > 0:  # keep every fit of the long protocol: a run cut short resumes per fit
+    if cfg.n_inner > 0 and cfg.cache_fits:  # a long run cut short then resumes per fit
         from ..toolchain import cache_dir
 
         family = CachedFamily(family, cfg.fit_cache or cache_dir() / "fits")
