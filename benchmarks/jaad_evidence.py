@@ -95,8 +95,8 @@ def net_speeds(boxes: np.ndarray, camera, windows=NET_WINDOWS) -> np.ndarray:
 
 
 def window_frames(seeds, jaad) -> pd.DataFrame:
-    """Crossing and standing sequence frames of the paper draws of ``seeds``: height bin,
-    wide age bin, the systems' lateral speed and the net speeds of :data:`NET_WINDOWS`."""
+    """Crossing and standing sequence frames of the paper draws of ``seeds``: seed, height
+    bin, wide age bin, the systems' lateral speed and the net speeds of :data:`NET_WINDOWS`."""
     rows = []
     for seed in seeds:
         prep = jp.prepare_sequences(jaad, "paper", False, seed)
@@ -107,7 +107,7 @@ def window_frames(seeds, jaad) -> pd.DataFrame:
             boxes = tab[["x1", "y1", "x2", "y2"]].to_numpy(float)
             net = net_speeds(boxes, approximate_camera(*s.image_size))
             h = boxes[:, 3] - boxes[:, 1]
-            frame = pd.DataFrame({"type": s.type, "height": h,
+            frame = pd.DataFrame({"seed": seed, "type": s.type, "height": h,
                                   "age_bin": np.minimum(np.arange(len(h)) // 20, 3),
                                   "speed": tab[SPEED_COLUMNS].to_numpy(float).mean(axis=1)})
             for j, w in enumerate(NET_WINDOWS):
@@ -226,8 +226,8 @@ def main(argv: list[str] | None = None) -> int:
         lines += accuracy_rows(df.merge(table, on=["seq", "frame"], how="inner"), name)
     head3 = ("| draws | bin | frames crossing / standing | AUC lateral speed (10-frame fit) | "
              + " | ".join(f"AUC net {w} frames" for w in NET_WINDOWS) + " |")
-    pooled = window_frames(WINDOW_SEEDS, args.jaad)
-    own = window_frames((jp.DESIGN_SEED,), args.jaad)
+    pooled = window_frames(WINDOW_SEEDS, args.jaad)  # (DESIGN_SEED is one of them)
+    own = pooled[pooled["seed"] == jp.DESIGN_SEED]
     seeds_text = ", ".join(map(str, WINDOW_SEEDS))
     lines += ["", "## 3. Does a longer window tell more?", "",
               "AUC crossing vs standing frames of the systems' lateral speed (mean of the 9 "

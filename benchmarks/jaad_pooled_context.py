@@ -38,6 +38,7 @@ from pystanfldcrf.features import EGO_COLUMNS
 from pystanfldcrf.jaad import protocol as jp
 from pystanfldcrf.jaad.features import system_columns, track_table
 from pystanfldcrf.jaad.report import analysis as ja
+from pystanfldcrf.jaad.report.sections import lean_table
 from pystanfldcrf.machine import machine_description
 
 #: variant name -> which vehicle-context columns it keeps
@@ -135,18 +136,10 @@ def main(argv: list[str] | None = None) -> int:
     lines += ["", "Lean and balanced accuracy by track age (mean over the draws of the "
               "inner-validation accuracies; `jaad.report.analysis.lean_and_balance`; bin 0-9 "
               "left out: it holds only each sequence's first frame, age 9):", "",
-              "| variant | part | " + " | ".join(ja.AGE_BINS) + " | spread |",
-              "|" + "---|" * (len(ja.AGE_BINS) + 3)]
-    for name, r in mean.items():
-        ages = {t: {b: {"accuracy": v, "n": ja.AGE_MIN_FRAMES} for b, v in r["ages"][t].items()
-                    if b != ja.AGE_BINS[0]} for t in r["ages"]}
-        parts = ja.lean_and_balance(ages)
-        for part in ("lean", "balanced"):
-            vals = {b: p[part] for b, p in parts.items()}
-            spread = ja.value_spread(vals.values())
-            lines.append(f"| {name} | {part} | " + " | ".join(
-                f"{vals[b]:.0f}" if b in vals else "-" for b in ja.AGE_BINS)
-                + f" | {'-' if spread is None else f'{spread:.1f}'} |")
+              *lean_table({name: {t: {b: {"accuracy": v, "n": ja.AGE_MIN_FRAMES}
+                                      for b, v in r["ages"][t].items() if b != ja.AGE_BINS[0]}
+                                  for t in r["ages"]} for name, r in mean.items()},
+                          first="variant")]
     lines += ["", "## Per draw", "", "| seed | variant | balanced | spread crossing | "
               "spread standing |", "|---|---|---|---|---|"]
     for seed, rs in per_draw.items():

@@ -396,8 +396,15 @@ def lean_rows(ages: dict[str, dict]) -> list[str]:
              "rises with age is the frames telling more (a nearer pedestrian, a longer "
              "history, the context of a car that has come close). The bound of 20 points "
              "needs both flat. What re-thresholding each age bin could do at best: "
-             "[age_bound.md](age_bound.md).", "",
-             "| system | part | " + " | ".join(AGE_BINS) + " | spread |",
+             "[age_bound.md](age_bound.md).", ""]
+    return lines + lean_table(ages)
+
+
+def lean_table(ages: dict[str, dict], first: str = "system") -> list[str]:
+    """Markdown table of the lean and the balanced accuracy per track-age bin, two rows per
+    entry of ``ages`` (name -> :func:`.analysis.track_age_accuracy`'s result); ``first``:
+    the first column's heading."""
+    lines = [f"| {first} | part | " + " | ".join(AGE_BINS) + " | spread |",
              "|" + "---|" * (len(AGE_BINS) + 3)]
     for name, per_type in ages.items():
         parts = lean_and_balance(per_type)
