@@ -57,17 +57,19 @@ def variant_columns(table, keep: list[str]) -> list[str]:
             if c not in EGO_COLUMNS or c in keep]
 
 
-def draw_round(seed: int, jobs: int, jaad) -> dict[str, dict]:
-    """Inner summaries (``jd.inner_summary``) of every variant on one draw."""
+def draw_round(seed: int, jobs: int, jaad, variants: dict | None = None) -> dict[str, dict]:
+    """Inner summaries (``jd.inner_summary``) of every variant (name -> columns: table ->
+    the columns it uses; default :data:`VARIANTS`) on one draw."""
     prep = jp.prepare_sequences(jaad, "paper", False, seed)
     seqs = prep.sequences
     starts = {s.id: int(s.start) for s in seqs}
     plan = nested_folds([s.video for s in seqs], [s.type for s in seqs], 5, 4, seed)
     tables = {s.id: track_table(s) for s in seqs}
     print(f"seed {seed}:", file=sys.stderr)
-    variants = {(name,): (tables, partial(variant_columns, keep=keep))
-                for name, keep in VARIANTS.items()}
-    results = jd.design_round(jobs, seqs, plan, 1, 1, starts, variants)
+    if variants is None:
+        variants = {name: partial(variant_columns, keep=keep) for name, keep in VARIANTS.items()}
+    results = jd.design_round(jobs, seqs, plan, 1, 1, starts,
+                              {(name,): (tables, cols) for name, cols in variants.items()})
     return {key[0]: r for key, r in results.items()}
 
 
@@ -75,7 +77,7 @@ def pooled(per_draw: dict[int, dict[str, dict]]) -> dict[str, dict]:
     """Per variant, the mean over the draws of the balanced accuracy, of each spread and of
     each type's accuracy per age bin (bins present on every draw)."""
     out = {}
-    for name in VARIANTS:
+    for name in next(iter(per_draw.values())):
         rs = [per_draw[s][name] for s in per_draw]
         ages = {t: {b: float(np.mean([r["ages"][t][b] for r in rs]))
                     for b in ja.AGE_BINS if all(b in r["ages"].get(t, {}) for r in rs)}
@@ -89,12 +91,17 @@ def pooled(per_draw: dict[int, dict[str, dict]]) -> dict[str, dict]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def round_main(argv: list[str] | None, doc: str, script: str, title: str, default_out: str,
+               variants: dict | None, reference: str | None, preamble=None) -> int:
+    """A pooled inner-CV round: score ``variants`` (name -> columns: table -> the columns it
+    uses; None: :data:`VARIANTS`) on the draws of ``--seeds``, choose among the ones other
+    than ``reference`` by the training-design rule and write the page (``title``; the lines
+    of ``preamble(args)``, if given, before its tables)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
     ap.add_argument("--seeds", default="0,1,2,3,4,5", help="draws (default 0-5)")
     ap.add_argument("--jobs", type=int, default=1, help="parallel fits (default 1)")
-    ap.add_argument("--out", type=Path, default=Path("reports/jaad/context_pooled.md"))
+    ap.add_argument("--out", type=Path, default=Path(default_out))
     args = ap.parse_args(argv)
     try:
         seeds = [int(v) for v in args.seeds.split(",")]
@@ -102,21 +109,22 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--seeds: comma-separated integers, got {args.seeds!r}")
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     t0 = time.perf_counter()
-    per_draw = {seed: draw_round(seed, args.jobs, args.jaad) for seed in seeds}
+    per_draw = {seed: draw_round(seed, args.jobs, args.jaad, variants) for seed in seeds}
     mean = pooled(per_draw)
-    eligible = {k: v for k, v in mean.items() if k != REFERENCE}
+    eligible = {k: v for k, v in mean.items() if k != reference}
     chosen = jd.choose_training(eligible)
     wall = time.perf_counter() - t0
-    lines = ["# JAAD: the vehicle-context columns on the inner CV of several draws", "",
-             f"Command: `.venv/bin/python benchmarks/jaad_pooled_context.py --seeds "
+    lines = [f"# {title}", "",
+             f"Command: `.venv/bin/python benchmarks/{script} --seeds "
              f"{args.seeds} --jobs {args.jobs} --out {args.out}` ({wall / 60:.1f} min). "
              f"Machine: {machine_description()}.", "",
-             "Module docstring of `benchmarks/jaad_pooled_context.py`: variants and rule, "
+             f"Module docstring of `benchmarks/{script}`: variants and rule, "
              "fixed before the run; inner validation parts of the 5 outer training parts of "
              f"each draw (seeds {args.seeds}, paper draws, present rules); outer test parts "
              "not used. Balanced = mean of the four per-type accuracies, mean over the six "
              "windows; spreads = crossing / standing track-age spreads (bins >= "
              f"{ja.AGE_MIN_FRAMES} frames), mean over the outer training parts.", "",
+             *(preamble(args) if preamble is not None else []),
              "## Mean over the draws", "",
              "Last column: the spreads of the accuracies averaged over the draws' outer "
              "training parts first (bins 10-19 to 60+); a max - min of noisy bins is larger "
@@ -126,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
              "the mean accuracies |", "|---|---|---|---|---|---|"]
     for name, r in mean.items():
         mark = " **(chosen)**" if name == chosen else (
-            " (not eligible)" if name == REFERENCE else "")
+            " (not eligible)" if name == reference else "")
         of_means = " / ".join(
             f"{ja.value_spread(v for b, v in r['ages'][t].items() if b != ja.AGE_BINS[0]):.1f}"
             for t in ("crossing", "standing"))
@@ -156,6 +164,12 @@ def main(argv: list[str] | None = None) -> int:
     jd.write_report(args.out, lines)
     print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return round_main(argv, __doc__, "jaad_pooled_context.py",
+                      "JAAD: the vehicle-context columns on the inner CV of several draws",
+                      "reports/jaad/context_pooled.md", None, REFERENCE)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ from .motion import (
     orient_by_heading,
     scaled_lateral_displacement,
 )
+from .shape import SHAPE_COLUMNS, box_shape
 from .spatial import SPATIAL_COLUMNS, load_mask, spatial_context
 from .table import FEATURE_GROUPS, FEATURE_SETS, feature_columns, track_features
 from .tracks import GAP_FILLS, ONLINE_GAP_FILLS, hold_gaps, interpolate_gaps, smooth_track
@@ -54,11 +55,13 @@ __all__ = [
     "MOTION_METHODS",
     "ONLINE_GAP_FILLS",
     "ORIENTATIONS",
+    "SHAPE_COLUMNS",
     "SPATIAL_COLUMNS",
     "SPEED_COLUMNS",
     "STATIC_COLUMNS",
     "VEHICLE_COLUMNS",
     "box_points",
+    "box_shape",
     "dense_flow",
     "depth_from_height",
     "ego_actions_one_hot",

@@ -23,6 +23,7 @@ from .context import (
 from .depth import DepthLines, depth_from_height
 from .flow import flow_speeds, to_gray
 from .motion import MOTION_COLUMNS, SPEED_COLUMNS, lateral_speeds, motion_features
+from .shape import SHAPE_COLUMNS, box_shape
 from .spatial import SPATIAL_COLUMNS, as_mask, spatial_context
 from .tracks import check_gap_fill, hold_gaps, interpolate_gaps, smooth_track
 
@@ -36,6 +37,8 @@ FEATURE_GROUPS: dict[str, list[str]] = {
     "mtn": MOTION_COLUMNS,
     # beyond the paper: the lateral speeds |a0| of the 9 points (direction-free)
     "spd": SPEED_COLUMNS,
+    # beyond the paper: how the observed box changes shape with the gait
+    "shp": SHAPE_COLUMNS,
     "spa": SPATIAL_COLUMNS,
     "ntu": VEHICLE_COLUMNS,
     "ego": EGO_COLUMNS,
@@ -161,7 +164,9 @@ def track_features(
       ``method`` ("paper" by default, "pinhole", "raw" or the scale-free "scaled") and
       ``orientation`` ("signed" by default, or "heading") as in
       :func:`~pystanfldcrf.features.motion_features`; "spd" (always): their lateral
-      speeds ``mtn_speed_{0..8}`` = |a0| (:func:`~pystanfldcrf.features.lateral_speeds`).
+      speeds ``mtn_speed_{0..8}`` = |a0| (:func:`~pystanfldcrf.features.lateral_speeds`);
+      "shp" (always): the observed boxes' change of shape with the gait, ``shp_step,
+      shp_ratio`` over the last ``tau`` frames (:func:`~pystanfldcrf.features.box_shape`).
     * "spa": ``road_masks`` - one H x W mask / image path for all frames, or a list (or a
       (T, H, W) array) with one per frame -> ``spa_below, spa_left, spa_right``.
     * "veh", NTU style: ``vehicles`` (per frame a (V_t, 4) array of vehicle boxes, V_t may
@@ -219,6 +224,7 @@ def track_features(
     mtn = motion_features(sm, cam, tau=tau, method=method, orientation=orientation)
     table.update(zip(MOTION_COLUMNS, mtn.T, strict=True))
     table.update(zip(SPEED_COLUMNS, lateral_speeds(mtn).T, strict=True))
+    table.update(zip(SHAPE_COLUMNS, box_shape(boxes, observed, window=tau).T, strict=True))
 
     if road_masks is not None:
         per_frame = isinstance(road_masks, list | tuple) or (

@@ -51,6 +51,9 @@ MOTION_METHOD = "scaled"
 MOTION_ORIENTATION = "signed"
 #: the JAAD systems' motion columns include the lateral speeds |a0| (group "spd")
 LATERAL_SPEEDS = True
+#: the box-shape columns (``pystanfldcrf.features.SHAPE_COLUMNS``, group "shp") a JAAD
+#: system with ``mtn`` gets after its motion columns (beyond the paper); () for none
+BOX_SHAPE: tuple[str, ...] = ()
 #: where the online predictors start filtering: "track" (its first sampled frame; the
 #: frames before a sequence are its history) or "sequence" (a cold start at its first frame)
 FILTER_FROM = "track"
@@ -113,19 +116,31 @@ def track_table(seq: JAADSequence, method: str | None = None,
                           gap_fill=GAP_FILL if gap_fill is None else gap_fill)
 
 
-def system_columns(feature_set: str, columns, lateral_speeds: bool | None = None
-                   ) -> list[str]:
+def system_columns(feature_set: str, columns, lateral_speeds: bool | None = None,
+                   box_shape=None) -> list[str]:
     """The columns of a JAAD system: ``feature_columns(feature_set)``, with the lateral
     speeds after the motion columns when ``lateral_speeds`` (default
-    :data:`LATERAL_SPEEDS`) and the set has ``mtn``."""
-    from pystanfldcrf.features import MOTION_COLUMNS, SPEED_COLUMNS, feature_columns
+    :data:`LATERAL_SPEEDS`) and the set has ``mtn``, then the box-shape columns
+    ``box_shape`` (default :data:`BOX_SHAPE`)."""
+    from pystanfldcrf.features import MOTION_COLUMNS, SHAPE_COLUMNS, SPEED_COLUMNS, feature_columns
 
     cols = feature_columns(feature_set, columns)
+    groups = feature_set.split("+")
+    if "mtn" not in groups:
+        return cols
     speeds = LATERAL_SPEEDS if lateral_speeds is None else lateral_speeds
-    if speeds and "mtn" in feature_set.split("+") and "spd" not in feature_set.split("+"):
-        k = cols.index(MOTION_COLUMNS[-1]) + 1
-        cols = cols[:k] + SPEED_COLUMNS + cols[k:]
-    return cols
+    shape = list(BOX_SHAPE if box_shape is None else box_shape)
+    unknown = [c for c in shape if c not in SHAPE_COLUMNS]
+    if unknown:
+        raise ValueError(f"box_shape: unknown columns {unknown} (known: {SHAPE_COLUMNS})")
+    extra = (SPEED_COLUMNS if speeds and "spd" not in groups else []) + (
+        [c for c in shape if c not in cols])
+    missing = [c for c in extra if c not in set(columns)]
+    if missing:
+        raise ValueError(f"feature set {feature_set!r}: the table lacks columns {missing}")
+    k = max(cols.index(c) for c in MOTION_COLUMNS + [c for c in SPEED_COLUMNS if c in cols]
+            if c in cols) + 1
+    return cols[:k] + extra + cols[k:]
 
 
 def sequence_features(seq: JAADSequence, feature_set: str,

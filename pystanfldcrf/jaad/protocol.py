@@ -25,6 +25,7 @@ from ..machine import machine_description
 from . import rules
 from .camera import HFOV_DEG
 from .features import (
+    BOX_SHAPE,
     EGO_ENCODING,
     FILTER_FROM,
     GAP_FILL,
@@ -165,8 +166,11 @@ def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, se
 def system_design() -> dict:
     """The JAAD systems' design choices (features, filter start, ego labels, gap fill, track
     start, FLDCRF training), as the report and the replication record them."""
-    return {"motion_features": {"method": MOTION_METHOD, "orientation": MOTION_ORIENTATION,
-                                "lateral_speeds": LATERAL_SPEEDS},
+    motion = {"method": MOTION_METHOD, "orientation": MOTION_ORIENTATION,
+              "lateral_speeds": LATERAL_SPEEDS}
+    if BOX_SHAPE:  # (runs without box-shape columns keep their design record)
+        motion["box_shape"] = list(BOX_SHAPE)
+    return {"motion_features": motion,
             "filter_from": FILTER_FROM, "ego_encoding": EGO_ENCODING, "gap_fill": GAP_FILL,
             "track_start": rules.TRACK_START,
             "fldcrf_family": default_family_kwargs("fldcrf")}
