@@ -910,9 +910,9 @@ CONTEXT_DEPTH = (True, False)
 
 
 def context_columns(tab: pd.DataFrame, depth: bool) -> list[str]:
-    """The mtn+veh columns of a table (the systems' motion columns), without ego_dep when
-    not ``depth``."""
-    cols = system_columns("mtn+veh", tab.columns)
+    """The mtn+veh columns of a table (the systems' motion columns of the round's time, no
+    box shape), without ego_dep when not ``depth``."""
+    cols = system_columns("mtn+veh", tab.columns, box_shape=())
     return cols if depth else [c for c in cols if c != "ego_dep"]
 
 

@@ -52,8 +52,9 @@ REFERENCE = "none (mtn, reference)"
 
 
 def variant_columns(table, keep: list[str]) -> list[str]:
-    """The systems' mtn+veh columns of ``table`` with only ``keep`` of the ego columns."""
-    return [c for c in system_columns("mtn+veh", table.columns)
+    """The systems' mtn+veh columns of ``table`` (as at the round's time: no box shape) with
+    only ``keep`` of the ego columns."""
+    return [c for c in system_columns("mtn+veh", table.columns, box_shape=())
             if c not in EGO_COLUMNS or c in keep]
 
 

@@ -58,11 +58,16 @@ def jaad_sequences(tmp_path_factory):
 
 def test_system_columns_put_the_speeds_after_the_motion_columns(jaad_sequences):
     table = jf.track_table(jaad_sequences[0])
-    cols = jf.system_columns("mtn+veh", table.columns, lateral_speeds=True)
+    cols = jf.system_columns("mtn+veh", table.columns, lateral_speeds=True, box_shape=())
     assert cols[:27] == MOTION_COLUMNS and cols[27:36] == SPEED_COLUMNS
     assert cols[36:] == feature_columns("veh", table.columns)
-    assert jf.system_columns("mtn+veh", table.columns, lateral_speeds=False) == \
-        feature_columns("mtn+veh", table.columns)
+    assert jf.system_columns("mtn+veh", table.columns, lateral_speeds=False,
+                             box_shape=()) == feature_columns("mtn+veh", table.columns)
+    # the systems' default: the box shape after the speeds, before the context
+    default = jf.system_columns("mtn+veh", table.columns)
+    assert default[27:36] == SPEED_COLUMNS
+    assert default[36:36 + len(jf.BOX_SHAPE)] == list(jf.BOX_SHAPE)
+    assert default[36 + len(jf.BOX_SHAPE):] == feature_columns("veh", table.columns)
 
 
 def test_cv_data_history_is_the_track_before_each_sequence(jaad_sequences):

@@ -14,7 +14,10 @@ so the motion window has history at the sequence start:
   With :data:`LATERAL_SPEEDS`, a system with ``mtn`` also gets the 9 lateral speeds |a0|
   (group ``spd``, beyond the paper: a linear potential on signed a0 reads walking left and
   walking right as opposite evidence), chosen on the inner CV (reports/jaad/
-  training_design.md);
+  training_design.md); and with :data:`BOX_SHAPE` the box's change of shape with the gait
+  (``shp_step``, group ``shp``, beyond the paper: the observed boxes' aspect ratio swings
+  as the legs open and close), chosen on the inner CV of six draws
+  (reports/jaad/shape_pooled.md);
 - ``veh``: JAAD-style ego context: ego_dep = pedestrian depth from the box height
   (1.7 m tall, the camera above) and the ego velocity label one-hot (stopped /
   moving_slow / moving_fast); JAAD labels most frames decelerating / accelerating, and
@@ -52,8 +55,9 @@ MOTION_ORIENTATION = "signed"
 #: the JAAD systems' motion columns include the lateral speeds |a0| (group "spd")
 LATERAL_SPEEDS = True
 #: the box-shape columns (``pystanfldcrf.features.SHAPE_COLUMNS``, group "shp") a JAAD
-#: system with ``mtn`` gets after its motion columns (beyond the paper); () for none
-BOX_SHAPE: tuple[str, ...] = ()
+#: system with ``mtn`` gets after its motion columns (beyond the paper); () for none.
+#: "shp_step" was chosen on the inner CV of six draws (reports/jaad/shape_pooled.md)
+BOX_SHAPE: tuple[str, ...] = ("shp_step",)
 #: where the online predictors start filtering: "track" (its first sampled frame; the
 #: frames before a sequence are its history) or "sequence" (a cold start at its first frame)
 FILTER_FROM = "track"

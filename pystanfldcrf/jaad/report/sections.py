@@ -13,6 +13,7 @@ from ...evaluation.metrics import WINDOWS, balanced_accuracy, lead_time
 from ...evaluation.results import system_name
 from .. import rules
 from ..features import (
+    BOX_SHAPE,
     EGO_ENCODING,
     FILTER_FROM,
     GAP_FILL,
@@ -90,7 +91,8 @@ def title(prep, protocol: dict, systems: dict, wall_seconds: float) -> list[str]
         "'Selected settings and times').", "",
         "Systems are built from JAAD's annotated boxes, ego-vehicle actions and traffic "
         "annotations only (no video). Feature sets: mtn (27 motion features"
-        + (" + 9 lateral speeds" if LATERAL_SPEEDS else "") + "), mtn+veh "
+        + (" + 9 lateral speeds" if LATERAL_SPEEDS else "")
+        + (f" + box shape {', '.join(BOX_SHAPE)}" if BOX_SHAPE else "") + "), mtn+veh "
         "(+ ego depth and ego velocity, the paper's final JAAD system), mtn+veh+sta (beyond "
         "the paper: + static traffic context). Systems in this report: "
         + ", ".join(systems) + ".", "",
@@ -244,6 +246,13 @@ def motion_features(prep) -> list[str]:
              "|a0| (`mtn_speed_*`, feature group `spd`): a linear potential on the signed "
              "a0 reads walking left and walking right as opposite evidence, on |a0| both "
              "read as walking."), ""] if LATERAL_SPEEDS else []),
+        *([("Box shape (beyond the paper): every system with mtn also gets "
+            + ", ".join(f"`{c}`" for c in BOX_SHAPE) + " (feature group `shp`, "
+            "`pystanfldcrf.features.box_shape`): the mean frame-to-frame change of the "
+            "observed box's aspect ratio over the last 10 frames. A walking pedestrian's "
+            "legs open and close, so its box changes shape even where it barely moves "
+            "sideways in the image (far away, or early in its track); chosen on the inner "
+            "CV of six draws: [shape_pooled.md](shape_pooled.md)."), ""] if BOX_SHAPE else []),
         *([("Online from the track's start: every system (FLDCRF and LSTM) filters from "
              "the track's first sampled frame. The frames before a sequence are its "
              "history (`CVData.history`): filtered through, neither scored nor trained "
