@@ -109,3 +109,32 @@ def test_system_columns_place_the_shape_after_the_speeds():
     with pytest.raises(ValueError, match="shp_ratio"):
         system_columns("mtn", pd.Index([c for c in table.columns if c != "shp_ratio"]),
                        box_shape=SHAPE_COLUMNS)
+
+
+def _benchmark(name: str):
+    import importlib
+    import sys
+    from pathlib import Path
+
+    folder = str(Path(__file__).resolve().parents[1] / "benchmarks")
+    if folder not in sys.path:
+        sys.path.insert(0, folder)  # the scripts import their siblings
+    return importlib.import_module(name)
+
+
+def test_the_rounds_columns():
+    """The seventh round's variants add exactly their box-shape columns to the columns the
+    systems had before it; the sixth round's page keeps the columns of its time."""
+    shape_round = _benchmark("jaad_box_shape")
+    context_round = _benchmark("jaad_pooled_context")
+    b = boxes_of(np.full(20, 40.0), np.full(20, 120.0))
+    table = track_features(b, image_size=(1920, 1080), ego_labels=["moving_slow"] * 20)
+    before = system_columns("mtn+veh", table.columns, box_shape=())
+    assert not any(c.startswith("shp_") for c in before)
+    for name, shape in shape_round.VARIANTS.items():
+        cols = shape_round.shape_columns(table, shape)
+        assert sorted(set(cols) - set(before)) == sorted(shape), name
+        assert set(before) <= set(cols)
+    assert shape_round.VARIANTS["systems' columns"] == []
+    assert context_round.variant_columns(table, ["ego_dep"]) == [
+        c for c in before if not c.startswith("ego_vel")]
