@@ -142,8 +142,7 @@ def system_columns(feature_set: str, columns, lateral_speeds: bool | None = None
     missing = [c for c in extra if c not in set(columns)]
     if missing:
         raise ValueError(f"feature set {feature_set!r}: the table lacks columns {missing}")
-    k = max(cols.index(c) for c in MOTION_COLUMNS + [c for c in SPEED_COLUMNS if c in cols]
-            if c in cols) + 1
+    k = 1 + max(cols.index(c) for c in MOTION_COLUMNS + SPEED_COLUMNS if c in cols)
     return cols[:k] + extra + cols[k:]
 
 
