@@ -39,6 +39,7 @@ from functools import partial
 
 import jaad_pooled_context as jpc  # benchmarks/, the script's own folder
 import numpy as np
+import pandas as pd
 
 from pystanfldcrf.features import SHAPE_COLUMNS, SPEED_COLUMNS
 from pystanfldcrf.jaad.features import system_columns, track_table
@@ -66,8 +67,6 @@ def evidence_frames(jaad=None):
     """Crossing and standing frames of every eligible sequence (features only): type, box
     height, track age, the systems' lateral speed (mean of the 9 |a0|) and the two
     box-shape columns."""
-    import pandas as pd
-
     ann = load_jaad(jaad)
     rows = []
     for s in build_sequences(ann)[0]:
@@ -105,11 +104,10 @@ def evidence_lines(df) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     variants = {name: partial(shape_columns, shape=cols) for name, cols in VARIANTS.items()}
-    code = jpc.round_main(argv, __doc__, "jaad_box_shape.py",
+    return jpc.round_main(argv, __doc__, "jaad_box_shape.py",
                           "JAAD: the box's change of shape with the gait, on the inner CV of "
                           "several draws", "reports/jaad/shape_pooled.md", variants, None,
                           preamble=lambda args: evidence_lines(evidence_frames(args.jaad)))
-    return code
 
 
 if __name__ == "__main__":
