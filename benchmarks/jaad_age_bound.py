@@ -27,6 +27,13 @@ spreads is at least the spread of balanced (``jaad.report.analysis.lean_and_bala
    in the weak bins, not another decision rule.
 3. *The same on every replication run* whose records are in ``--records`` (FLDCRF only:
    the replication fits no LSTM).
+4. *Within the sequences or between them* (committed records and every replication run's):
+   the spread that only the sequences' composition makes (each frame scored at its
+   sequence's accuracy), and the spreads of a trend-free null (each sequence's right and
+   wrong frames rotated by a random offset), with the share of null draws within the bound
+   and the p-value of the observed spread (``jaad.report.analysis.age_trend_null``). It
+   says whether a spread is a trend inside the sequences, and how often a system with no
+   such trend would meet the bound on the same sequences.
 """
 
 from __future__ import annotations
@@ -47,6 +54,7 @@ from pystanfldcrf.jaad.report.analysis import (
     AGE_MIN_FRAMES,
     AGE_SPREAD_BOUND,
     age_bin_index,
+    age_trend_null,
     auc,
     best_balanced_accuracy,
     lean_and_balance,
@@ -118,12 +126,10 @@ def bound_rows(name: str, per_bin: dict) -> tuple[list[str], dict]:
                   "spread_best": value_spread(best.values())}
 
 
-def replication_bound_rows(data: dict, cache: Path, jaad) -> list[str]:
-    """Section 3: per replication run and FLDCRF system with a record in ``cache``, the AUC
-    by age bin and the gap of :func:`bound_rows`."""
-    lines = ["| run | system | AUC by age | gap | gap within the bound |",
-             "|---|---|---|---|---|"]
-    missing = []
+def replication_records(data: dict, cache: Path, jaad) -> tuple[list[tuple], list[str]]:
+    """Every replication run's FLDCRF records in ``cache``: ([(run key, system name,
+    scored, starts)], the runs / systems without a record)."""
+    found, missing = [], []
     for key, run in data["runs"].items():
         prep = jp.prepare_sequences(jaad, run["mode"], False, run["seed"])
         starts = {s.id: int(s.start) for s in prep.sequences}
@@ -135,16 +141,38 @@ def replication_bound_rows(data: dict, cache: Path, jaad) -> list[str]:
                                       jp.system_fingerprint(prep, model, fs, run["seed"]))
             if got is None:
                 missing.append(f"{key} {name}")
-                continue
-            per_bin = bin_scores(aligned_table(got[1]), starts)
-            _, summary = bound_rows(name, per_bin)
-            areas = " ".join(f"{auc(*per_bin[b]):.2f}" for b in AGE_BINS if b in per_bin)
-            lines.append(f"| {key} | {name} | {areas} | {summary['gap']:.1f} | "
-                         f"{'yes' if summary['gap'] <= AGE_SPREAD_BOUND else 'no'} |")
-    if missing:
-        lines += ["", f"No record in {cache} (run `benchmarks/jaad_replication.py --static "
-                  "--all` to make them): " + ", ".join(missing) + "."]
+            else:
+                found.append((key, name, got[1], starts))
+    return found, missing
+
+
+def replication_bound_rows(found: list[tuple]) -> list[str]:
+    """Section 3: per replication run and FLDCRF system, the AUC by age bin and the gap of
+    :func:`bound_rows`."""
+    lines = ["| run | system | AUC by age | gap | gap within the bound |",
+             "|---|---|---|---|---|"]
+    for key, name, scored, starts in found:
+        per_bin = bin_scores(aligned_table(scored), starts)
+        _, summary = bound_rows(name, per_bin)
+        areas = " ".join(f"{auc(*per_bin[b]):.2f}" for b in AGE_BINS if b in per_bin)
+        lines.append(f"| {key} | {name} | {areas} | {summary['gap']:.1f} | "
+                     f"{'yes' if summary['gap'] <= AGE_SPREAD_BOUND else 'no'} |")
     return lines
+
+
+#: draws of the trend-free null of section 4
+NULL_DRAWS = 2000
+
+
+def trend_null_rows(run: str, name: str, scored, starts: dict[str, int]) -> list[str]:
+    """Section 4's rows of one run and system: per flat type the observed spread, the
+    composition's, and the trend-free null's median, share within the bound and p."""
+    rows = []
+    for typ, r in age_trend_null(scored, starts, n_draws=NULL_DRAWS).items():
+        rows.append(f"| {run} | {name} | {typ} | {int(r['sequences'])} | {r['observed']:.1f} "
+                    f"| {r['composition']:.1f} | {r['null_median']:.1f} | "
+                    f"{100 * r['null_within_bound']:.0f} % | {r['p_at_least']:.3f} |")
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -165,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     prep = jp.prepare_sequences(args.jaad, "paper", False, jp.DESIGN_SEED)
     starts = {s.id: int(s.start) for s in prep.sequences}
-    section2, summaries = [], {}
+    section2, section4, summaries = [], [], {}
     for model, fs in SYSTEMS:
         name = f"{model.upper()}-{fs}"
         got = records.load_record(args.report, name,
@@ -176,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         rows, summaries[name] = bound_rows(name, bin_scores(aligned_table(got[1]), starts))
         section2 += rows
+        section4 += trend_null_rows("committed (paper-seed0)", name, got[1], starts)
+    found, missing = replication_records(data, args.records, args.jaad)
     lines = [
         "# JAAD: what the track-age bound asks of the scores, and what they allow", "",
         f"Command: `.venv/bin/python benchmarks/jaad_age_bound.py --out {args.out}`. "
@@ -217,7 +247,32 @@ def main(argv: list[str] | None = None) -> int:
               "Per run, FLDCRF systems (the replication fits no LSTM): the AUC of "
               "P(crossing) for crossing against standing frames per age bin (from the first "
               "bin with both types present) and the gap of section 2.", "",
-              *replication_bound_rows(data, args.records, args.jaad),
+              *replication_bound_rows(found)]
+    if missing:
+        lines += ["", f"No record in {args.records} (run `benchmarks/jaad_replication.py "
+                  "--static --all` to make them): " + ", ".join(missing) + "."]
+    # the replication's paper-seed0 run refits the committed draw (same records): not twice
+    for key, name, scored, run_starts in found:
+        if key != f"paper-seed{jp.DESIGN_SEED}":
+            section4 += trend_null_rows(key, name, scored, run_starts)
+    lines += ["", "## 4. Within the sequences or between them", "",
+              "The spread of a type can come from which sequences reach which track ages "
+              "(a draw whose easy pedestrians have long tracks rises with age although no "
+              "sequence does) or from each sequence growing more accurate as its track "
+              "ages (`jaad.report.analysis.age_trend_null`). *Composition*: the spread when "
+              "every frame of a sequence is scored at that sequence's own accuracy. "
+              "*Trend-free null*: each sequence's run of right and wrong frames rotated by "
+              f"a random offset ({NULL_DRAWS} draws), which keeps its accuracy, its frames' "
+              "ages and how long its runs are, and breaks any tie between being right and "
+              "the track's age: the spreads a system with no trend inside its sequences "
+              "would show on these sequences. *Within the bound*: the share of those "
+              f"draws with a spread of at most {AGE_SPREAD_BOUND:g}; *p*: the share with "
+              "a spread at least the observed one. The replication's "
+              f"paper-seed{jp.DESIGN_SEED} run is the committed draw refitted, so its rows "
+              "are the committed ones.", "",
+              "| run | system | type | sequences | observed spread | composition | "
+              "trend-free null, median | trend-free null within the bound | p |",
+              "|---|---|---|---|---|---|---|---|---|", *section4,
               "", f"({(time.perf_counter() - t0) / 60:.1f} min)", ""]
     atomic.write_text(args.out, "\n".join(lines))
     print(f"wrote {args.out}", file=sys.stderr)

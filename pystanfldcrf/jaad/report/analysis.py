@@ -172,6 +172,69 @@ def age_spread_interval(scored, starts: dict[str, int], n_boot: int = 2000, seed
     return out
 
 
+
+def _bin_accuracies(correct: np.ndarray, frames: np.ndarray, min_frames: int) -> np.ndarray:
+    """Accuracy (%) of the bins with at least ``min_frames`` frames (sums over sequences)."""
+    ok = frames >= min_frames
+    return correct[ok] / frames[ok] * 100.0
+
+
+def age_trend_null(scored, starts: dict[str, int], n_draws: int = 2000, seed: int = 0,
+                   min_frames: int = AGE_MIN_FRAMES) -> dict[str, dict[str, float]]:
+    """How much age spread a system with no trend *within* its sequences would show on the
+    same sequences, per type of :data:`FLAT_TYPES`.
+
+    Two references, both keeping each sequence's frames, track ages and accuracy:
+
+    - ``composition``: every frame of a sequence scored at the sequence's own accuracy;
+      the spread that comes only from which sequences reach which ages (between
+      sequences);
+    - the *trend-free null*: each sequence's run of right and wrong frames rotated by a
+      random offset (a circular shift, ``n_draws`` times), which keeps its accuracy and
+      how long its runs are but breaks any tie to the track's age. ``null_median``: the
+      median spread; ``null_within_bound``: the share of draws with a spread of at most
+      :data:`AGE_SPREAD_BOUND`; ``p_at_least``: the share with a spread at least the
+      observed one (a one-sided p-value of "no within-sequence trend").
+
+    Returns {type: {"observed", "composition", "null_median", "null_within_bound",
+    "p_at_least", "sequences"}}; a type with fewer than two bins of ``min_frames`` is left
+    out."""
+    table = _age_binned(scored, starts)
+    if table.empty:
+        return {}
+    rng = np.random.default_rng(seed)
+    n_bins = len(AGE_BINS)
+    out: dict[str, dict[str, float]] = {}
+    for typ in FLAT_TYPES:
+        sub = table[table["type"] == typ].sort_values(["seq", "frame"])
+        runs = [(g["correct"].to_numpy(float), g["bin"].to_numpy())
+                for _, g in sub.groupby("seq", sort=True)]
+        frames = np.zeros(n_bins)
+        observed, composition = np.zeros(n_bins), np.zeros(n_bins)
+        for right, bins in runs:
+            np.add.at(frames, bins, 1.0)
+            np.add.at(observed, bins, right)
+            np.add.at(composition, bins, right.mean())
+        if (frames >= min_frames).sum() < 2:
+            continue
+        obs = value_spread(_bin_accuracies(observed, frames, min_frames))
+        spreads = np.empty(n_draws)
+        for k in range(n_draws):
+            shifted = np.zeros(n_bins)
+            for right, bins in runs:
+                np.add.at(shifted, bins, np.roll(right, int(rng.integers(len(right)))))
+            spreads[k] = value_spread(_bin_accuracies(shifted, frames, min_frames))
+        out[typ] = {
+            "observed": float(obs),
+            "composition": float(value_spread(_bin_accuracies(composition, frames,
+                                                                min_frames))),
+            "null_median": float(np.median(spreads)),
+            "null_within_bound": float(np.mean(spreads <= AGE_SPREAD_BOUND)),
+            "p_at_least": float(np.mean(spreads >= obs - 1e-9)),
+            "sequences": float(len(runs)),
+        }
+    return out
+
 #: JAAD's ego-velocity labels as the systems see them (after imputation)
 EGO_LABELS: tuple[str, ...] = ("stopped", "moving_slow", "moving_fast", "None")
 #: JAAD's ego-vehicle actions as annotated
@@ -226,6 +289,6 @@ def comparison_pairs(names) -> list[tuple[str, str, str]]:
 
 
 __all__ = ["AGE_BINS", "AGE_MIN_FRAMES", "EGO_LABELS", "REFERENCES", "age_bin_index", "age_spread",
-           "auc", "best_balanced_accuracy", "comparison_pairs", "direction_counts",
-           "ego_distribution", "lean_and_balance", "reference_entries", "track_age_accuracy",
-           "value_spread"]
+           "age_trend_null", "auc", "best_balanced_accuracy", "comparison_pairs",
+           "direction_counts", "ego_distribution", "lean_and_balance", "reference_entries",
+           "track_age_accuracy", "value_spread"]
