@@ -18,7 +18,10 @@ systems' rules and features):
    crossing frame moves faster than a random standing one; 0.5 = no evidence).
 2. *Outer-test accuracy by size within age* (the committed records of
    ``--report``/systems, read only): crossing and standing accuracy per track-age bin and
-   box-height bin, for FLDCRF-(mtn) and FLDCRF-(mtn+veh).
+   box-height bin, for FLDCRF-(mtn) and FLDCRF-(mtn+veh); and (2b) per box-height bin the
+   AUC of the systems' P(crossing) beside the AUC of the lateral speed and of ``shp_step``
+   on the same frames: whether the far pedestrians' frames hold evidence the systems leave
+   unused.
 3. *Does a longer window tell more?* (features only): the AUC of the systems' lateral
    speed against a net lateral speed over the last N frames, |sum of the box's scaled
    lateral displacements (``features.motion.scaled_lateral_displacement``, mean of the 9
@@ -46,7 +49,13 @@ from pystanfldcrf.features.motion import scaled_lateral_displacement
 from pystanfldcrf.jaad import protocol as jp
 from pystanfldcrf.jaad.camera import approximate_camera
 from pystanfldcrf.jaad.features import track_table
-from pystanfldcrf.jaad.report.analysis import AGE_BINS, AGE_MIN_FRAMES, age_bin_index, auc
+from pystanfldcrf.jaad.report.analysis import (
+    AGE_BINS,
+    AGE_MIN_FRAMES,
+    age_bin_index,
+    auc,
+    best_balanced_accuracy,
+)
 from pystanfldcrf.machine import machine_description
 
 #: filtered box height bins (px)
@@ -58,7 +67,8 @@ SYSTEMS = ("mtn", "mtn+veh")
 
 def evidence_frames(seqs, tables: dict) -> pd.DataFrame:
     """One row per sequence frame: seq, frame (index in the sequence), type, age bin,
-    height bin, filtered box height (px) and lateral speed (mean of the 9 |a0|)."""
+    height bin, filtered box height (px), lateral speed (mean of the 9 |a0|) and the box
+    shape's change with the gait (``shp_step``)."""
     rows = []
     for s in seqs:
         tab = tables[s.id].iloc[s.start:s.stop]
@@ -67,7 +77,8 @@ def evidence_frames(seqs, tables: dict) -> pd.DataFrame:
         rows.append(pd.DataFrame({
             "seq": s.id, "frame": np.arange(s.n_frames), "type": s.type,
             "age_bin": age_bin_index(age),
-            "height": h, "speed": tab[SPEED_COLUMNS].to_numpy(float).mean(axis=1)}))
+            "height": h, "speed": tab[SPEED_COLUMNS].to_numpy(float).mean(axis=1),
+            "shape": tab["shp_step"].to_numpy(float)}))
     df = pd.concat(rows, ignore_index=True)
     df["height_bin"] = pd.cut(df["height"], HEIGHTS, labels=False, right=False)
     return df
@@ -171,6 +182,25 @@ def accuracy_rows(df: pd.DataFrame, name: str) -> list[str]:
     return lines
 
 
+def score_rows(df: pd.DataFrame, name: str) -> list[str]:
+    """Per height bin: frames, the AUC of the system's P(crossing) for crossing against
+    standing frames, the best balanced accuracy (%) any threshold on it reaches, and the AUC
+    of the two features that tell walking from standing on the same frames."""
+    lines = []
+    for b, label in enumerate(HEIGHT_LABELS):
+        sub = df[df["height_bin"] == b]
+        c, s = (sub[sub["type"] == t] for t in TYPES)
+        if min(len(c), len(s)) == 0:
+            continue
+        pc, ps = 1.0 - c["p_stop"].to_numpy(), 1.0 - s["p_stop"].to_numpy()
+        lines.append(
+            f"| {name} | {label} | {len(c)} / {len(s)} | {auc(pc, ps):.2f} | "
+            f"{best_balanced_accuracy(pc, ps):.0f} | "
+            f"{auc(c['speed'].to_numpy(), s['speed'].to_numpy()):.2f} | "
+            f"{auc(c['shape'].to_numpy(), s['shape'].to_numpy()):.2f} |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
@@ -214,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
               "ages.", "",
               "| system | type | box height | " + " | ".join(AGE_BINS) + " | all ages |",
               "|" + "---|" * (len(AGE_BINS) + 4)]
+    section2b: list[str] = []
     for fs in SYSTEMS:
         name = f"FLDCRF-{fs}"
         got = records.load_record(args.report, name,
@@ -222,8 +253,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"no record of {name} under {args.report}: run `pystanfldcrf reproduce "
                   "jaad` first", file=sys.stderr)
             return 2
-        table = aligned_table(got[1])[["seq", "frame", "correct"]]
-        lines += accuracy_rows(df.merge(table, on=["seq", "frame"], how="inner"), name)
+        table = aligned_table(got[1])[["seq", "frame", "correct", "p_stop"]]
+        scored = df.merge(table, on=["seq", "frame"], how="inner")
+        lines += accuracy_rows(scored, name)
+        section2b += score_rows(scored, name)
+    lines += ["", "## 2b. The systems' scores against the features, by box height", "",
+              "Same frames as section 2. AUC of the system's P(crossing) for crossing "
+              "against standing frames, the best balanced accuracy any threshold on it "
+              "reaches (it uses the frames' labels: an upper bound on re-thresholding, not a "
+              "system), and the AUC of the lateral speed and of `shp_step` alone. A system "
+              "that uses the evidence a frame holds has a score AUC at least the features'; "
+              "where both are near 0.5 the frames hold little to use.", "",
+              "| system | box height | frames crossing / standing | AUC P(crossing) | "
+              "best balanced, any threshold | AUC lateral speed | AUC `shp_step` |",
+              "|---|---|---|---|---|---|---|", *section2b]
     head3 = ("| draws | bin | frames crossing / standing | AUC lateral speed (10-frame fit) | "
              + " | ".join(f"AUC net {w} frames" for w in NET_WINDOWS) + " |")
     pooled = window_frames(WINDOW_SEEDS, args.jaad)  # (DESIGN_SEED is one of them)
