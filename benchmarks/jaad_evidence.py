@@ -29,6 +29,11 @@ systems' rules and features):
    paper draw and pooled over the paper draws of seeds 0-2. If far pedestrians' frames
    told little because of the boxes' jitter, a longer window would tell more: the jitter
    of a net displacement does not grow with N while the walk does.
+4. *What else the annotations say early in a track* (features only, the same draws):
+   per track-age bin, JAAD's ``look`` tag and the pedestrian's lateral position from the
+   camera's axis (box centre offset / box height x 1.7 m), crossing against standing.
+   Evidence a system would add only if it were there early: one that tells most late in
+   a track widens the age spread.
 """
 
 from __future__ import annotations
@@ -201,6 +206,55 @@ def score_rows(df: pd.DataFrame, name: str) -> list[str]:
     return lines
 
 
+#: assumed pedestrian height (m) of the lateral position of section 4 (as ego_dep's)
+PEDESTRIAN_HEIGHT_M = 1.7
+
+
+def other_frames(seeds, jaad) -> pd.DataFrame:
+    """Crossing and standing sequence frames of the paper draws of ``seeds``: seed, type,
+    track-age bin, JAAD's ``look`` tag as annotated (1 = looking, NaN where untagged) and
+    the pedestrian's lateral position |X| (m) from the camera's axis, the observed box
+    centre's offset from the image centre scaled by the box height (pinhole, a pedestrian
+    of :data:`PEDESTRIAN_HEIGHT_M`; held over unobserved frames)."""
+    rows = []
+    for seed in seeds:
+        prep = jp.prepare_sequences(jaad, "paper", False, seed)
+        boxes = prep.annotations.boxes
+        tagged = boxes[boxes["look"].notna()].set_index(["video", "track", "frame"])["look"]
+        for s in prep.sequences:
+            if s.type not in TYPES:
+                continue
+            frames = s.track_frames[s.start:s.stop]
+            look = tagged.reindex(pd.MultiIndex.from_arrays(
+                [[s.video] * len(frames), [s.track] * len(frames), frames])).to_numpy()
+            b = s.track_boxes[s.start:s.stop]
+            x = ((b[:, 0] + b[:, 2]) / 2.0 - s.image_size[0] / 2.0) / (b[:, 3] - b[:, 1])
+            rows.append(pd.DataFrame({
+                "seed": seed, "type": s.type,
+                "age_bin": age_bin_index(np.arange(s.start, s.stop)),
+                "looking": np.where(pd.isna(look), np.nan, look == "looking"),
+                "lateral_m": np.abs(pd.Series(x * PEDESTRIAN_HEIGHT_M).ffill().to_numpy())}))
+    return pd.concat(rows, ignore_index=True)
+
+
+def other_rows(df: pd.DataFrame, what: str) -> list[str]:
+    """Per track-age bin: frames, the share of crossing / standing frames tagged looking,
+    the AUC of the tag (standing against crossing: standing pedestrians look more) and of
+    the lateral position |X| (crossing against standing)."""
+    lines = []
+    for a, label in enumerate(AGE_BINS):
+        sub = df[df["age_bin"] == a]
+        c, s = (sub[sub["type"] == t] for t in TYPES)
+        if min(len(c), len(s)) == 0:
+            continue
+        lc, ls = c["looking"].dropna().to_numpy(), s["looking"].dropna().to_numpy()
+        xc, xs = c["lateral_m"].dropna().to_numpy(), s["lateral_m"].dropna().to_numpy()
+        lines.append(f"| {what} | {label} | {len(c)} / {len(s)} | {100 * lc.mean():.0f} / "
+                     f"{100 * ls.mean():.0f} | {auc(ls, lc):.2f} | {np.median(xc):.1f} / "
+                     f"{np.median(xs):.1f} | {auc(xc, xs):.2f} |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
@@ -284,6 +338,22 @@ def main(argv: list[str] | None = None) -> int:
               "|" + "---|" * (len(NET_WINDOWS) + 4),
               *window_rows(own, "age_bin", WIDE_AGE_BINS, f"seed {jp.DESIGN_SEED}"),
               *window_rows(pooled, "age_bin", WIDE_AGE_BINS, f"seeds {seeds_text}")]
+    others = other_frames(WINDOW_SEEDS, args.jaad)
+    lines += ["", "## 4. What else the annotations say early in a track", "",
+              "Two candidates the systems do not use, features only (module docstring, "
+              "section 4): JAAD's `look` tag (the annotators' reading of whether the "
+              "pedestrian looks at the car: a head orientation a system would have to "
+              "estimate from the video) and the pedestrian's lateral position |X| from the "
+              "camera's axis (m; where on the road the pedestrian is, the nearest the "
+              "annotations come to the paper's location context). Per track-age bin: the "
+              "share of frames tagged looking, crossing / standing; the AUC of the tag, "
+              "standing against crossing; the median |X|, crossing / standing; its AUC, "
+              "crossing against standing (0.5 = no evidence either way).", "",
+              "| draws | track age | frames crossing / standing | looking (%) | AUC looking "
+              "| median lateral position (m) | AUC lateral position |",
+              "|---|---|---|---|---|---|---|",
+              *other_rows(others[others["seed"] == jp.DESIGN_SEED], f"seed {jp.DESIGN_SEED}"),
+              *other_rows(others, f"seeds {seeds_text}")]
     lines += ["", f"({(time.perf_counter() - t0) / 60:.1f} min)", ""]
     atomic.write_text(args.out, "\n".join(lines))
     print(f"wrote {args.out}", file=sys.stderr)
