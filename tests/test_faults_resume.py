@@ -40,7 +40,8 @@ FITS_PER_SYSTEM = 3 * (2 * 2 + 1)   # quick: 3 outer folds x (2 inner x 2 settin
 def _key(**changes):
     parts = dict(version="1.0", sequence_ids=["a", "b", "c"],
                  protocol={"n_outer": 3, "n_inner": 2, "seed": 0, "quick": True},
-                 model="fldcrf", feature_set="mtn", feature_columns=["x", "y"])
+                 model="fldcrf", feature_set="mtn", feature_columns=["x", "y"],
+                 feature_values="0123456789abcdef", code="fedcba9876543210")
     parts.update(changes)
     return records.fingerprint(**parts)
 
@@ -61,6 +62,9 @@ MISMATCHES = {
               r"protocol setting 'n_outer' \(3 in the record, 5 now\)"),
     "model family": (dict(model="lstm"), r"model family \('fldcrf' in the record, 'lstm'"),
     "feature columns": (dict(feature_columns=["x", "z"]), r"feature columns"),
+    "feature values": (dict(feature_values="0123456789abcdee"),
+                       r"feature values \('0123456789abcdef' in the record, "),
+    "model code": (dict(code="fedcba9876543211"), r"model code \('fedcba9876543210' in the"),
 }
 
 
@@ -251,3 +255,19 @@ def test_killed_demo_resumes_to_the_uninterrupted_results(tmp_path, record_prope
     record_property("left_behind", len(left))
     assert not left, left
     record_property("got", f"resumed; results.json identical, reused {names[0]}")
+
+
+def test_array_digest_sees_values_and_shapes_not_the_last_float64_bits():
+    rng = np.random.default_rng(0)
+    x = [rng.normal(size=(5, 3)), rng.normal(size=(2, 3))]
+    base = records.array_digest(x)
+    assert records.array_digest([a * (1.0 + 1e-13) for a in x]) == base   # last bits only
+    moved = [x[0].copy(), x[1]]
+    moved[0][2, 1] += 1e-3
+    assert records.array_digest(moved) != base
+    assert records.array_digest([x[0].reshape(3, 5), x[1]]) != base        # same values
+    assert records.array_digest(x[::-1]) != base                           # order counts
+    with_nan = [x[0].copy(), x[1]]
+    with_nan[0][0, 0] = np.nan
+    assert records.array_digest(with_nan) == records.array_digest(with_nan)
+    assert records.array_digest(with_nan) != base

@@ -295,3 +295,37 @@ def test_design_draw_ids_is_the_draw_under_the_rule_of_its_time(tmp_path, monkey
     assert P.design_draw_ids(reloaded, cache_dir=tmp_path / "c") == design
     monkeypatch.setattr(P.rules, "TRACK_START", P.DESIGN_TRACK_START)
     assert P.design_draw_ids(prep, cache_dir=tmp_path / "c") is None
+
+
+def test_fingerprint_sees_a_change_of_the_feature_values_and_of_the_model_code(
+        tmp_path, monkeypatch):
+    """A change to the feature code that leaves the columns' names alone still makes a
+    record stale: the fingerprint hashes the values the fits read."""
+    from pystanfldcrf.evaluation import records
+    from pystanfldcrf.jaad import features as F
+    from pystanfldcrf.jaad import protocol as P
+
+    root = write_jaad(tmp_path / "J", n_videos=2)
+    prep = P.prepare_sequences(root, "all", False, 0, cache_dir=tmp_path / "c")
+    before = P.system_fingerprint(prep, "fldcrf", "mtn", 0)
+    assert before.parts["code"] == records.model_code_digest()
+    assert P.system_fingerprint(prep, "fldcrf", "mtn", 0) == before           # repeatable
+
+    original = F.track_table
+
+    def nudged(seq, *args, **kwargs):            # one motion column, one frame, changed
+        table = original(seq, *args, **kwargs).copy()
+        table.iloc[-1, table.columns.get_loc("shp_step")] += 0.01
+        return table
+
+    monkeypatch.setattr(F, "track_table", nudged)
+    fresh = P.prepare_sequences(root, "all", False, 0, cache_dir=tmp_path / "c")
+    after = P.system_fingerprint(fresh, "fldcrf", "mtn", 0)
+    assert after != before
+    (part,) = records.differing_parts(before.parts, after.parts)
+    assert part.startswith(f"feature values ('{before.parts['feature_values']}' in the record")
+    monkeypatch.setattr(records, "model_code_digest", lambda: "0" * 16)
+    monkeypatch.setattr(P, "model_code_digest", records.model_code_digest)
+    other_code = P.system_fingerprint(prep, "fldcrf", "mtn", 0)
+    (part,) = records.differing_parts(before.parts, other_code.parts)
+    assert part == f"model code ('{before.parts['code']}' in the record, '{'0' * 16}' now)"

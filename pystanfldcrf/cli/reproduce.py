@@ -44,7 +44,8 @@ def register(subparsers) -> None:
                         "paper)")
     j.add_argument("--resume", action="store_true",
                    help="reuse the systems already run into OUT/systems/ with the same "
-                        "sequences, protocol and version (a long run in pieces)")
+                        "sequences, protocol, feature values and model code (a long run "
+                        "in pieces)")
     j.set_defaults(func=ex.with_executor(run_jaad))
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 

@@ -5,11 +5,15 @@ After each system the experiment writes ``<out>/systems/<system>.json`` (atomica
 system's results.json entry plus its outer-test predictions (what the plots and failed
 cases are drawn from) and a *fingerprint* of everything the numbers depend on that the
 CLI can see - package version, sequence ids, protocol (folds, seed, quick), model family
-and feature columns. ``pystanfldcrf reproduce jaad --resume`` reuses a record whose
-fingerprint matches instead of refitting, so the report of every system can be rebuilt
-from runs made one system at a time; each record keeps the command and date of its run.
-Code changes that leave the version unchanged are not detected: delete ``systems/`` (or
-run without ``--resume``) after changing the models or features.
+and feature columns and, where the experiment gives them, the *values* of the features the
+fits read (:func:`array_digest`) and the model code (:func:`model_code_digest`: the Stan
+programs, the estimator, inference and toolchain modules, the model families and the LSTM
+baseline). ``pystanfldcrf reproduce jaad --resume`` reuses a record whose fingerprint
+matches instead of refitting, so the report of every system can be rebuilt from runs made
+one system at a time; each record keeps the command and date of its run. A change to the
+feature code shows as changed feature values, a change to the model code as changed model
+code (also an edit that only touches a docstring there: refit, or run without
+``--resume``).
 
 A record whose fingerprint differs is refused (:class:`RecordMismatch`, naming the parts
 that differ: version, sequence ids, which protocol settings, model, feature set or columns)
@@ -20,6 +24,7 @@ file, which :func:`remove_stale_temporaries` deletes when the run is resumed.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import logging
@@ -51,12 +56,54 @@ class RecordMismatch(ValueError):
     """A record of the same system made with other code, data or settings."""
 
 
+@functools.lru_cache(maxsize=1)
+def model_code_digest() -> str:
+    """Hash of the files a fit's result depends on: everything under the Stan folder (the
+    programs, user headers, the front end), the package's top-level modules (estimator,
+    inference, toolchain), the model families and the LSTM baseline."""
+    from .. import toolchain
+
+    root = Path(__file__).resolve().parent.parent
+    files = sorted(p for p in Path(toolchain.stan_dir()).rglob("*") if p.is_file())
+    frontend = getattr(toolchain, "_frontend_source", None)
+    if frontend is not None:
+        files.append(Path(frontend()))
+    files += sorted(root.glob("*.py")) + sorted((root / "baselines").glob("*.py"))
+    files.append(root / "evaluation" / "families.py")
+    h = hashlib.sha256()
+    for f in files:
+        if f.suffix in (".pyc", ".o", ".a", ".so") or not f.is_file():
+            continue
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def array_digest(arrays) -> str:
+    """Hash of the values of a sequence of arrays (shapes included), each value rounded to
+    float32, so that the last bits of a float64 computation (which can differ between
+    machines' maths libraries) do not make a record stale; NaN hashes as NaN."""
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(np.asarray(a, dtype=np.float64).astype(np.float32))
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
 def fingerprint(*, version: str, sequence_ids: list[str], protocol: dict, model: str,
-                feature_set: str, feature_columns: list[str]) -> Fingerprint:
-    """Hash of what a system's results depend on (see the module docstring)."""
+                feature_set: str, feature_columns: list[str],
+                feature_values: str | None = None, code: str | None = None) -> Fingerprint:
+    """Hash of what a system's results depend on (see the module docstring);
+    ``feature_values`` (:func:`array_digest` of what the fits read) and ``code``
+    (:func:`model_code_digest`) are parts only when given."""
     doc = {"record": RECORD_VERSION, "version": version, "ids": list(sequence_ids),
            "protocol": protocol, "model": model, "feature_set": feature_set,
            "columns": list(feature_columns)}
+    if feature_values is not None:
+        doc["feature_values"] = feature_values
+    if code is not None:
+        doc["code"] = code
     doc = json.loads(json.dumps(doc, sort_keys=True))   # the parts as a record stores them
     digest = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
     return Fingerprint(digest, doc)
@@ -64,7 +111,8 @@ def fingerprint(*, version: str, sequence_ids: list[str], protocol: dict, model:
 
 _PART_NAMES = {"record": "record format", "version": "package version",
                "ids": "sequence ids", "model": "model family", "feature_set": "feature set",
-               "columns": "feature columns"}
+               "columns": "feature columns", "feature_values": "feature values",
+               "code": "model code"}
 
 
 def differing_parts(stored: dict, current: dict) -> list[str]:

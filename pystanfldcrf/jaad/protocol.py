@@ -19,7 +19,7 @@ from ..evaluation.families import get_family
 from ..evaluation.labels import SEQUENCE_TYPES
 from ..evaluation.metrics import MT_WINDOW, WINDOWS
 from ..evaluation.protocol import NestedCVResult, run_nested_cv
-from ..evaluation.records import Fingerprint, fingerprint
+from ..evaluation.records import Fingerprint, array_digest, fingerprint, model_code_digest
 from ..evaluation.results import system_entry
 from ..machine import machine_description
 from . import rules
@@ -33,8 +33,6 @@ from .features import (
     MOTION_METHOD,
     MOTION_ORIENTATION,
     cv_data,
-    sequence_features,
-    track_table,
 )
 from .loader import load_jaad
 
@@ -137,13 +135,12 @@ def design_draw_ids(prep: PreparedSequences, cache_dir=None) -> list[str] | None
 def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, seed: int,
                        selection: str = "mt") -> Fingerprint:
     """Fingerprint of one system's run (see :mod:`..evaluation.records`): version, sequence
-    ids, folds, seed, the family's grid and the feature columns."""
+    ids, folds, seed, the family's grid, the feature columns, the values the fits read
+    (every sequence's features, history and training labels) and the model code."""
     from .. import __version__
 
-    first = prep.sequences[0]
-    if first.id not in prep.tables:
-        prep.tables[first.id] = track_table(first)
-    _, cols = sequence_features(first, feature_set, prep.tables[first.id])
+    data, cols = cv_data(prep.sequences, feature_set, prep.tables)
+    values = array_digest([*data.X, *data.y, *(data.history or [])])
     proto = dict(QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL, quick=prep.quick, seed=seed,
                  grid=get_family(model).settings(prep.quick),
                  motion=f"{MOTION_METHOD}/{MOTION_ORIENTATION}",
@@ -160,7 +157,7 @@ def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, se
         proto["track_start"] = rules.TRACK_START
     return fingerprint(version=__version__, sequence_ids=[s.id for s in prep.sequences],
                        protocol=proto, model=model, feature_set=feature_set,
-                       feature_columns=cols)
+                       feature_columns=cols, feature_values=values, code=model_code_digest())
 
 
 def system_design() -> dict:

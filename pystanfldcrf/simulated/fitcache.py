@@ -13,7 +13,6 @@ inputs and seed, and reused ones are the stored results bit for bit).
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import os
@@ -23,29 +22,10 @@ import numpy as np
 
 from ..atomic import atomic_open
 from ..evaluation import FitResult
+from ..evaluation.records import model_code_digest
 
-
-@functools.lru_cache(maxsize=1)
-def code_fingerprint() -> str:
-    """Hash of the files a fit's result depends on: everything under the Stan folder (the
-    programs, user headers, the front end), the package's top-level modules (estimator,
-    inference, toolchain), the model families and the LSTM baseline."""
-    from .. import toolchain
-
-    root = Path(__file__).resolve().parent.parent
-    files = sorted(p for p in Path(toolchain.stan_dir()).rglob("*") if p.is_file())
-    frontend = getattr(toolchain, "_frontend_source", None)
-    if frontend is not None:
-        files.append(Path(frontend()))
-    files += sorted(root.glob("*.py")) + sorted((root / "baselines").glob("*.py"))
-    files.append(root / "evaluation" / "families.py")
-    h = hashlib.sha256()
-    for f in files:
-        if f.suffix in (".pyc", ".o", ".a", ".so") or not f.is_file():
-            continue
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:16]
+#: the hash of the model code a fit runs (also part of the JAAD records' fingerprints)
+code_fingerprint = model_code_digest
 
 
 class CachedFamily:
