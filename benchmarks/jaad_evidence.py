@@ -134,14 +134,19 @@ def window_frames(seeds, jaad) -> pd.DataFrame:
     return df
 
 
-def window_rows(df: pd.DataFrame, key: str, labels, what: str) -> list[str]:
-    """Per bin of ``key``: frames and the AUC of the lateral speed and of each net speed."""
-    lines = []
+def bin_pairs(df: pd.DataFrame, key: str, labels):
+    """(label, crossing frames, standing frames) per bin of ``key`` that has both."""
     for b, label in enumerate(labels):
         sub = df[df[key] == b]
         c, s = (sub[sub["type"] == t] for t in TYPES)
-        if min(len(c), len(s)) == 0:
-            continue
+        if min(len(c), len(s)) > 0:
+            yield label, c, s
+
+
+def window_rows(df: pd.DataFrame, key: str, labels, what: str) -> list[str]:
+    """Per bin of ``key``: frames and the AUC of the lateral speed and of each net speed."""
+    lines = []
+    for label, c, s in bin_pairs(df, key, labels):
         cells = [f"{auc(c[k].to_numpy(), s[k].to_numpy()):.2f}"
                  for k in ["speed"] + [f"net{w}" for w in NET_WINDOWS]]
         lines.append(f"| {what} | {label} | {len(c)} / {len(s)} | " + " | ".join(cells) + " |")
@@ -192,11 +197,7 @@ def score_rows(df: pd.DataFrame, name: str) -> list[str]:
     standing frames, the best balanced accuracy (%) any threshold on it reaches, and the AUC
     of the two features that tell walking from standing on the same frames."""
     lines = []
-    for b, label in enumerate(HEIGHT_LABELS):
-        sub = df[df["height_bin"] == b]
-        c, s = (sub[sub["type"] == t] for t in TYPES)
-        if min(len(c), len(s)) == 0:
-            continue
+    for label, c, s in bin_pairs(df, "height_bin", HEIGHT_LABELS):
         pc, ps = 1.0 - c["p_stop"].to_numpy(), 1.0 - s["p_stop"].to_numpy()
         lines.append(
             f"| {name} | {label} | {len(c)} / {len(s)} | {auc(pc, ps):.2f} | "
@@ -242,11 +243,7 @@ def other_rows(df: pd.DataFrame, what: str) -> list[str]:
     the AUC of the tag (standing against crossing: standing pedestrians look more) and of
     the lateral position |X| (crossing against standing)."""
     lines = []
-    for a, label in enumerate(AGE_BINS):
-        sub = df[df["age_bin"] == a]
-        c, s = (sub[sub["type"] == t] for t in TYPES)
-        if min(len(c), len(s)) == 0:
-            continue
+    for label, c, s in bin_pairs(df, "age_bin", AGE_BINS):
         lc, ls = c["looking"].dropna().to_numpy(), s["looking"].dropna().to_numpy()
         xc, xs = c["lateral_m"].dropna().to_numpy(), s["lateral_m"].dropna().to_numpy()
         lines.append(f"| {what} | {label} | {len(c)} / {len(s)} | {100 * lc.mean():.0f} / "
