@@ -4,8 +4,9 @@
 Each ``fit_predict`` result is stored under ``cache_dir`` as ``<key>.npz`` (probabilities
 as float arrays, the rest as JSON bytes; read with ``allow_pickle=False``), the key a hash
 of the family's name and options, the setting, the seed, the exact training and
-evaluation data and the code a fit runs (:func:`code_fingerprint`: the Stan programs, the
-C++ front end and the estimator modules), so a fit made by other code is never reused.
+evaluation data and the code a fit runs (:func:`..evaluation.records.model_code_digest`:
+the Stan programs, the C++ front end and the estimator modules), so a fit made by other
+code is never reused.
 Rerunning the same protocol then takes finished fits from the cache and fits only the
 missing ones; results are identical (a fit is deterministic given its
 inputs and seed, and reused ones are the stored results bit for bit).
@@ -23,9 +24,6 @@ import numpy as np
 from ..atomic import atomic_open
 from ..evaluation import FitResult
 from ..evaluation.records import model_code_digest
-
-#: the hash of the model code a fit runs (also part of the JAAD records' fingerprints)
-code_fingerprint = model_code_digest
 
 
 class CachedFamily:
@@ -54,7 +52,7 @@ class CachedFamily:
         h = hashlib.sha256()
         options = {k: v for k, v in vars(self.family).items() if not k.startswith("_")}
         h.update(json.dumps({"family": self.name, "options": options, "setting": setting,
-                             "seed": int(seed), "code": code_fingerprint()},
+                             "seed": int(seed), "code": model_code_digest()},
                             sort_keys=True, default=str).encode())
         for part in (X_train, y_train, X_eval):
             h.update(str(len(part)).encode())
