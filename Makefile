@@ -7,7 +7,7 @@ STAMP   = $(VENV)/.installed-stamp
 # machines a local CPU build; elsewhere drop it (EXTRAS=dev) or install a CPU torch first.
 EXTRAS ?= dev,lstm
 
-.PHONY: venv demo test lint
+.PHONY: venv demo test lint readme
 
 venv: $(STAMP)
 
@@ -29,3 +29,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+
+# The README's "Results at a glance" table, from the committed reports' results.json files.
+readme: $(STAMP)
+	$(PY) -m pystanfldcrf.cli.readme
