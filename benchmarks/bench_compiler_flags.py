@@ -18,12 +18,9 @@ import argparse
 import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_fldcrf import child_cpu, synthetic, time_log_prob  # noqa: E402
+from bench_fldcrf import child_cpu, synthetic, time_log_prob  # the script's own folder
 
 from pystanfldcrf import FLDCRF, toolchain  # noqa: E402
 from pystanfldcrf.structure import Layout  # noqa: E402

@@ -46,8 +46,8 @@ def synthetic_problem(seed: int = 0) -> tuple[list[np.ndarray], list[np.ndarray]
 def jaad_problem(root: str | None) -> tuple[list[np.ndarray], list[np.ndarray]] | None:
     """The paper's draw of JAAD sequences with the mtn+veh features, or None without data."""
     try:
-        from pystanfldcrf.jaad import protocol as jp
-        from pystanfldcrf.jaad.features import cv_data
+        from pystanfldcrf.experiments.jaad import protocol as jp
+        from pystanfldcrf.experiments.jaad.features import cv_data
 
         prep = jp.prepare_sequences(root, "paper", False, 0)
         data, _ = cv_data(prep.sequences, "mtn+veh", prep.tables)

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from pystanfldcrf import FLDCRF, bayes, inference
+from pystanfldcrf.experiments.multilabel_example import make_two_task_sequences
 from pystanfldcrf.multilabel import MultiLabelFLDCRF, smooth_proba
-from pystanfldcrf.multilabel_example import make_two_task_sequences
 
 pytestmark = pytest.mark.compiler
 

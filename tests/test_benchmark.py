@@ -11,16 +11,16 @@ import numpy as np
 import pytest
 from test_jaad_loader import _box, pedestrian_track, write_video
 
-from pystanfldcrf.benchmark.metrics import benchmark_metrics, roc_auc
-from pystanfldcrf.benchmark.models import FLDCRFSamples, LogisticSamples
-from pystanfldcrf.benchmark.samples import (
+from pystanfldcrf.cli import main
+from pystanfldcrf.experiments.crossing_benchmark.metrics import benchmark_metrics, roc_auc
+from pystanfldcrf.experiments.crossing_benchmark.models import FLDCRFSamples, LogisticSamples
+from pystanfldcrf.experiments.crossing_benchmark.samples import (
     benchmark_inputs,
     build_samples,
     class_weights,
     track_windows,
 )
-from pystanfldcrf.cli import main
-from pystanfldcrf.jaad.loader import load_jaad
+from pystanfldcrf.experiments.jaad.loader import load_jaad
 
 N = 150          # frames per clip
 CROSS_AT = 120   # crossing_point of the crossing pedestrians
@@ -124,7 +124,7 @@ def test_benchmark_inputs_are_relative_boxes_and_speed(ann):
 def test_our_ego_context_is_the_windows_annotated_actions(ann):
     """Only the window's own ego labels: decelerating stays decelerating (the nearest-label
     rule would have read the clip's other frames)."""
-    from pystanfldcrf.benchmark.inputs import our_features
+    from pystanfldcrf.experiments.crossing_benchmark.inputs import our_features
 
     s = build_samples(ann, "train", "beh")
     x, cols = our_features(ann, s)
@@ -277,7 +277,7 @@ def test_report_in_pieces_with_merge(jaad_root, tmp_path, capsys):
 
 
 def test_report_tool_adds_another_runs_subset(jaad_root, tmp_path):
-    from pystanfldcrf.benchmark.report import main as report_main
+    from pystanfldcrf.experiments.crossing_benchmark.report import main as report_main
 
     common = ["benchmark", "jaad-crossing", "--data", str(jaad_root), "--models", "logreg",
               "--inputs", "box+speed", "--cache-dir", str(tmp_path / "c")]

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from pystanfldcrf.experiments.jaad.features import system_columns
 from pystanfldcrf.features import SHAPE_COLUMNS, box_shape, track_features
-from pystanfldcrf.jaad.features import system_columns
 
 
 def boxes_of(widths, heights, x0=100.0, y0=50.0) -> np.ndarray:
@@ -111,22 +111,11 @@ def test_system_columns_place_the_shape_after_the_speeds():
                        box_shape=SHAPE_COLUMNS)
 
 
-def _benchmark(name: str):
-    import importlib
-    import sys
-    from pathlib import Path
-
-    folder = str(Path(__file__).resolve().parents[1] / "benchmarks")
-    if folder not in sys.path:
-        sys.path.insert(0, folder)  # the scripts import their siblings
-    return importlib.import_module(name)
-
-
 def test_the_rounds_columns():
     """The seventh round's variants add exactly their box-shape columns to the columns the
     systems had before it; the sixth round's page keeps the columns of its time."""
-    shape_round = _benchmark("jaad_box_shape")
-    context_round = _benchmark("jaad_pooled_context")
+    from pystanfldcrf.experiments.jaad.studies import box_shape as shape_round
+    from pystanfldcrf.experiments.jaad.studies import pooled_context as context_round
     b = boxes_of(np.full(20, 40.0), np.full(20, 120.0))
     table = track_features(b, image_size=(1920, 1080), ego_labels=["moving_slow"] * 20)
     before = system_columns("mtn+veh", table.columns, box_shape=())

@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 from test_jaad_loader import write_jaad
 
-from pystanfldcrf.jaad import loader as jaad
-from pystanfldcrf.jaad.loader import load_jaad
+from pystanfldcrf.experiments.jaad import loader as jaad
+from pystanfldcrf.experiments.jaad.loader import load_jaad
 
 
 class _Bomb:
@@ -119,7 +119,7 @@ def test_unusable_cache_is_rebuilt_with_a_warning(folder, tmp_path, caplog, dama
     cfile = _cache_file(cdir)
     fn, reason = DAMAGES[damage]
     fn(cfile, tmp_path)
-    with caplog.at_level(logging.WARNING, logger="pystanfldcrf.jaad.loader"):
+    with caplog.at_level(logging.WARNING, logger="pystanfldcrf.experiments.jaad.loader"):
         again = load_jaad(root, cache_dir=cdir)
     assert not (tmp_path / "EXECUTED").exists()          # nothing was unpickled
     _assert_same(parsed, again)
@@ -128,7 +128,7 @@ def test_unusable_cache_is_rebuilt_with_a_warning(folder, tmp_path, caplog, dama
     assert re.search(reason, warned[0]), warned[0]
     # the rebuilt file is a good cache again: the next load reads it without a warning
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="pystanfldcrf.jaad.loader"):
+    with caplog.at_level(logging.WARNING, logger="pystanfldcrf.experiments.jaad.loader"):
         _assert_same(parsed, load_jaad(root, cache_dir=cdir))
     assert not caplog.records
     assert [p.name for p in cdir.iterdir()] == [cfile.name]   # no temporary file left

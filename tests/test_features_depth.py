@@ -86,7 +86,7 @@ def _pinhole_lines_and_points():
     """Lines at 10 / 40 / 80 m of a pitched, yawed pinhole camera over a flat road, and the
     pixels of ground points at known distances along the road (between, beyond and off
     the calibrated span, on the road and beside it)."""
-    from pystanfldcrf.simulate import SceneCamera, road_depth_lines
+    from pystanfldcrf.simulator import SceneCamera, road_depth_lines
 
     cam = SceneCamera(position=(0.0, -7.5, 7.0), yaw_deg=20.0, pitch_deg=16.0)
     lines = road_depth_lines(cam, (0.0, 7.0), (10.0, 40.0, 80.0))

@@ -1,4 +1,5 @@
-"""No import circle inside the package.
+"""No import circle inside the package; the library core imports nothing from the
+experiments; nothing imports a script through ``sys.path``.
 
 Every module of the installed package is parsed with :mod:`ast` (``pystanfldcrf/`` and
 ``features/``, which is installed as ``pystanfldcrf.features``) and the graph of its
@@ -15,12 +16,18 @@ intra-package imports is built. What counts as an import of module A by module B
   submodules is.
 
 Imports whose module name is computed at run time (the CLI's command table, the model
-families' ``"module:Class"`` registry) cannot be seen by a static check.
+families' ``"module:Class"`` registry) cannot be seen by a static check; the direction test
+also reads every string constant of the core that names a module.
+
+The core is every module but the experiments (:data:`EXPERIMENTS`: ``pystanfldcrf.experiments``
+and the scene simulator ``pystanfldcrf.simulator``) and the applications that run them (the
+command line ``pystanfldcrf.cli`` and ``pystanfldcrf.__main__``).
 """
 
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -35,6 +42,13 @@ SOURCES = {"pystanfldcrf": ROOT / "pystanfldcrf", "pystanfldcrf.features": ROOT 
 #: test_allowed_cycle_edges_are_still_needed fails once an edge is gone or no longer
 #: closes a loop, so a fixed loop has to be taken off the list.
 ALLOWED_CYCLE_EDGES: dict[tuple[str, str], str] = {}
+
+#: The experiments: packages the core must not import.
+EXPERIMENTS = ("pystanfldcrf.experiments", "pystanfldcrf.simulator")
+#: What runs the experiments: it may import both.
+APPLICATIONS = ("pystanfldcrf.cli", "pystanfldcrf.__main__")
+#: Folders whose Python files must not edit sys.path nor load files as modules.
+SCRIPT_CHECKED = ("pystanfldcrf", "features", "tests", "benchmarks")
 
 
 def _module_name(package: str, folder: Path, path: Path) -> str:
@@ -189,7 +203,99 @@ def test_every_module_imports_and_the_cli_starts():
     assert proc.returncode == 0 and "usage: pystanfldcrf" in proc.stdout, proc.stderr
 
 
+def _within(name: str, prefixes: tuple[str, ...]) -> bool:
+    return any(name == p or name.startswith(p + ".") for p in prefixes)
+
+
+def core_modules(modules) -> list[str]:
+    return sorted(m for m in modules if not _within(m, EXPERIMENTS + APPLICATIONS))
+
+
+def _named_modules(path: Path) -> set[str]:
+    """Module names written as string constants (``"pystanfldcrf.x.y"`` or
+    ``"pystanfldcrf.x.y:Name"``): the run-time imports a registry makes."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if (isinstance(node, ast.Constant) and isinstance(node.value, str)
+                and re.fullmatch(r"pystanfldcrf(\.\w+)+(:\w+)?", node.value)):
+            out.add(node.value.split(":")[0])
+    return out
+
+
+def direction_violations() -> list[str]:
+    """Each import of an experiment module by a core module, as "core -> experiment"."""
+    modules = _modules()
+    graph = import_graph()
+    bad = []
+    for name in core_modules(modules):
+        targets = graph[name] | _named_modules(modules[name])
+        bad += [f"{name} -> {t}" for t in sorted(targets) if _within(t, EXPERIMENTS)]
+    return bad
+
+
+def test_the_core_imports_nothing_from_the_experiments():
+    modules = _modules()
+    core = core_modules(modules)
+    # the split is real: estimators, inference, features, evaluation are core
+    assert {"pystanfldcrf.model", "pystanfldcrf.inference", "pystanfldcrf.features",
+            "pystanfldcrf.evaluation.protocol", "pystanfldcrf.toolchain"} <= set(core)
+    assert any(_within(m, EXPERIMENTS) for m in modules)
+    assert direction_violations() == []
+
+
+def script_path_uses(path: Path) -> list[str]:
+    """Where a file edits ``sys.path`` or loads a file as a module (line: what)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Attribute) and node.attr == "path" and (
+                isinstance(node.value, ast.Name) and node.value.id == "sys"):
+            found.append(f"{node.lineno}: sys.path")
+        if (isinstance(node, ast.Attribute)
+                and node.attr in ("spec_from_file_location", "SourceFileLoader", "run_path")):
+            found.append(f"{node.lineno}: {node.attr}")
+    return found
+
+
+def test_no_module_imports_a_script_through_sys_path():
+    """No file of the package, the tests or the benchmarks edits (or reads) ``sys.path`` or
+    loads a file as a module, and no package module or test imports a script of
+    benchmarks/ by its bare name: studies are modules of their experiment."""
+    bad = []
+    for top in SCRIPT_CHECKED:
+        for path in sorted((ROOT / top).rglob("*.py")):
+            bad += [f"{path.relative_to(ROOT)}:{u}" for u in script_path_uses(path)]
+    assert bad == [], bad
+    scripts = {p.stem for p in (ROOT / "benchmarks").glob("*.py")}
+    for top in ("pystanfldcrf", "features", "tests"):
+        for path in sorted((ROOT / top).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                         [node.module or ""] if isinstance(node, ast.ImportFrom)
+                         and node.level == 0 else [])
+                hit = {n.split(".")[0] for n in names} & scripts
+                assert not hit, f"{path.relative_to(ROOT)}:{node.lineno} imports script {hit}"
+
+
 # ------------------------------------------------------------ the checker itself
+def test_the_script_check_sees_sys_path_edits_and_file_loads(tmp_path):
+    p = tmp_path / "m.py"
+    p.write_text("import sys\nsys.path.insert(0, 'x')\n")
+    assert script_path_uses(p) == ["2: sys.path"]
+    p.write_text("import importlib.util\nimportlib.util.spec_from_file_location('a', 'a.py')\n")
+    assert script_path_uses(p) == ["2: spec_from_file_location"]
+    p.write_text("import sys\nprint(sys.argv)\n")
+    assert script_path_uses(p) == []
+
+
+def test_the_direction_check_sees_an_import_and_a_registry_string(tmp_path, monkeypatch):
+    monkeypatch.setitem(globals(), "SOURCES", _write(tmp_path, {
+        "__init__.py": "", "core.py": "from pystanfldcrf.experiments.x import f\n",
+        "reg.py": "FAMILIES = {'x': 'pystanfldcrf.experiments.x:Family'}\n",
+        "cli/__init__.py": "import pystanfldcrf.experiments.x\n",
+        "experiments/__init__.py": "", "experiments/x.py": "from pystanfldcrf import core\n"}))
+    assert direction_violations() == ["pystanfldcrf.core -> pystanfldcrf.experiments.x",
+                                      "pystanfldcrf.reg -> pystanfldcrf.experiments.x"]
+
 def _write(root: Path, files: dict[str, str]) -> dict[str, Path]:
     for rel, text in files.items():
         p = root / rel

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING, ScoredSequences
-from pystanfldcrf.jaad.report import analysis
+from pystanfldcrf.experiments.jaad.report import analysis
 
 
 def onehot(labels) -> np.ndarray:

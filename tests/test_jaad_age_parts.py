@@ -1,5 +1,5 @@
 """The lean / balanced split of the track-age accuracies and the per-bin score bounds of
-``pystanfldcrf.jaad.report.analysis``, against their definitions."""
+``pystanfldcrf.experiments.jaad.report.analysis``, against their definitions."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
-from pystanfldcrf.jaad.report import analysis
+from pystanfldcrf.experiments.jaad.report import analysis
 
 
 def _ages(rng, n_bins=7, small=()):
@@ -81,14 +81,9 @@ def test_best_balanced_accuracy_is_the_best_of_every_threshold():
 
 
 def _age_bound_module():
-    import importlib.util
-    from pathlib import Path
+    from pystanfldcrf.experiments.jaad.studies import age_bound
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "jaad_age_bound.py"
-    spec = importlib.util.spec_from_file_location("jaad_age_bound", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return age_bound
 
 
 def test_age_bound_gap_is_strongest_as_it_is_minus_weakest_best_threshold():

@@ -1,20 +1,14 @@
-"""The net lateral speeds of benchmarks/jaad_evidence.py against their definition."""
+"""The net lateral speeds of pystanfldcrf.experiments.jaad.studies.evidence against their
+definition."""
 
 from __future__ import annotations
-
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from pystanfldcrf.experiments.jaad.studies import evidence
 from pystanfldcrf.features import Camera
 from pystanfldcrf.features.motion import scaled_lateral_displacement
-
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "jaad_evidence.py"
-_spec = importlib.util.spec_from_file_location("jaad_evidence", _PATH)
-evidence = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(evidence)
 
 
 def test_net_speed_is_the_mean_displacement_over_the_last_frames():

@@ -7,6 +7,9 @@ import numpy as np
 import pytest
 from test_jaad_loader import write_jaad
 
+from pystanfldcrf.experiments.jaad import features as jf
+from pystanfldcrf.experiments.jaad import rules as R
+from pystanfldcrf.experiments.jaad.loader import load_jaad
 from pystanfldcrf.features import (
     MOTION_COLUMNS,
     SPEED_COLUMNS,
@@ -16,9 +19,6 @@ from pystanfldcrf.features import (
     motion_features,
     track_features,
 )
-from pystanfldcrf.jaad import features as jf
-from pystanfldcrf.jaad import rules as R
-from pystanfldcrf.jaad.loader import load_jaad
 
 
 def _walker(direction: float, n: int = 30) -> np.ndarray:

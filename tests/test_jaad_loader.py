@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pystanfldcrf.jaad.loader import load_jaad, resolve_root, video_fps
+from pystanfldcrf.experiments.jaad.loader import load_jaad, resolve_root, video_fps
 
 REAL = Path(os.environ.get("JAAD_ROOT") or Path(__file__).resolve().parents[2] / "shared"
             / "data" / "JAAD")

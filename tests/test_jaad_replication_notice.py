@@ -1,5 +1,5 @@
 """The JAAD README's notice of how its draw compares with other draws of the same design
-(pystanfldcrf.jaad.report.replication): read from replication.json, summarised with the
+(pystanfldcrf.experiments.jaad.report.replication): read from replication.json, summarised with the
 other draws' ranges, left out (with a warning naming the file) when it does not fit."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import logging
 
-from pystanfldcrf.jaad.report.replication import (
+from pystanfldcrf.experiments.jaad.report.replication import (
     REPLICATION_FILE,
     load_replication,
     replication_section,
@@ -24,7 +24,7 @@ def _run(seed: int, crossing: float, standing: float, balanced: float, gain: flo
 
 
 def _data() -> dict:
-    return {"command": "benchmarks/jaad_replication.py --seeds 0,1,2",
+    return {"command": "pystanfldcrf.experiments.jaad.studies.replication --seeds 0,1,2",
             "runs": {"paper-seed0": _run(0, 15.0, 22.0, 63.0, 4.5),
                      "paper-seed1": _run(1, 40.0, 18.0, 46.0, -4.0, ids=("c",)),
                      "paper-seed2": _run(2, 12.0, 9.0, 58.0, 1.5, ids=("d",)),

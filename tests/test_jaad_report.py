@@ -7,8 +7,8 @@ import pytest
 
 from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING, ScoredSequences
 from pystanfldcrf.evaluation.results import scored_entry
-from pystanfldcrf.jaad.report import analysis, tables
-from pystanfldcrf.jaad.report.paper import PAPER_NUMBERS
+from pystanfldcrf.experiments.jaad.report import analysis, tables
+from pystanfldcrf.experiments.jaad.report.paper import PAPER_NUMBERS
 
 
 def onehot(labels) -> np.ndarray:

@@ -58,7 +58,7 @@ def test_quick_reproduction_end_to_end(tmp_path, capsys, monkeypatch):
         assert (out / png).stat().st_size > 10_000
 
     # --resume rebuilds the same report from the per-system records without fitting
-    from pystanfldcrf.jaad import protocol
+    from pystanfldcrf.experiments.jaad import protocol
 
     def no_fit(*args, **kwargs):
         raise AssertionError("--resume refitted a system that has a matching record")

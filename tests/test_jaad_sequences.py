@@ -9,8 +9,8 @@ import pytest
 from test_jaad_loader import typed_track, write_jaad, write_video
 
 from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING, training_labels
-from pystanfldcrf.jaad import rules as R
-from pystanfldcrf.jaad.loader import load_jaad
+from pystanfldcrf.experiments.jaad import rules as R
+from pystanfldcrf.experiments.jaad.loader import load_jaad
 
 W, S, C, N = "walking", "standing", "crossing", "not-crossing"
 
@@ -168,8 +168,8 @@ def test_clip_level_ego_velocity():
 def test_online_ego_encodings_do_not_read_later_vehicle_labels(tmp_path):
     """Relabelling the ego vehicle after native frame 99 leaves the veh columns of the
     frames up to 99 unchanged under "previous" and "actions", not under "velocity"."""
+    from pystanfldcrf.experiments.jaad.features import track_table
     from pystanfldcrf.features import EGO_ACTION_COLUMNS, EGO_COLUMNS
-    from pystanfldcrf.jaad.features import track_table
 
     early = ["moving_fast"] * 20 + ["decelerating"] * 80
     tables = {}
@@ -195,7 +195,7 @@ def test_online_ego_encodings_do_not_read_later_vehicle_labels(tmp_path):
 
 
 def test_fingerprint_of_veh_systems_sees_the_ego_encoding(tmp_path, monkeypatch):
-    from pystanfldcrf.jaad import protocol as P
+    from pystanfldcrf.experiments.jaad import protocol as P
 
     prep = P.prepare_sequences(write_jaad(tmp_path / "J", n_videos=2), "all", False, 0,
                                cache_dir=tmp_path / "c")
@@ -209,7 +209,7 @@ def test_fingerprint_of_veh_systems_sees_the_ego_encoding(tmp_path, monkeypatch)
 
 
 def test_fingerprint_of_every_system_sees_an_online_gap_fill(tmp_path, monkeypatch):
-    from pystanfldcrf.jaad import protocol as P
+    from pystanfldcrf.experiments.jaad import protocol as P
 
     prep = P.prepare_sequences(write_jaad(tmp_path / "J", n_videos=2), "all", False, 0,
                                cache_dir=tmp_path / "c")
@@ -240,7 +240,7 @@ def test_a_track_starts_at_its_first_observed_frame(tmp_path):
     """Rule 1: frames before the first sighting are not part of the track (an online system
     has not seen the pedestrian; the features would repeat a later box); the rule before
     ("annotated") kept them as unobserved frames."""
-    from pystanfldcrf.jaad.features import track_table
+    from pystanfldcrf.experiments.jaad.features import track_table
 
     _late_sighted_clip(tmp_path / "J", lead=30)
     ann = load_jaad(tmp_path / "J", cache_dir=tmp_path / "c")
@@ -281,7 +281,7 @@ def test_a_track_never_observed_gives_no_sequence(tmp_path):
 def test_design_draw_ids_is_the_draw_under_the_rule_of_its_time(tmp_path, monkeypatch):
     """A track first seen after its crossing instant (+ the motion window) has no sequence
     under the present rule, one under the rule the design was chosen with."""
-    from pystanfldcrf.jaad import protocol as P
+    from pystanfldcrf.experiments.jaad import protocol as P
 
     root = write_jaad(tmp_path / "J", n_videos=3)
     _late_sighted_clip(root, lead=85, video="video_0009")
@@ -302,8 +302,8 @@ def test_fingerprint_sees_a_change_of_the_feature_values_and_of_the_model_code(
     """A change to the feature code that leaves the columns' names alone still makes a
     record stale: the fingerprint hashes the values the fits read."""
     from pystanfldcrf.evaluation import records
-    from pystanfldcrf.jaad import features as F
-    from pystanfldcrf.jaad import protocol as P
+    from pystanfldcrf.experiments.jaad import features as F
+    from pystanfldcrf.experiments.jaad import protocol as P
 
     root = write_jaad(tmp_path / "J", n_videos=2)
     prep = P.prepare_sequences(root, "all", False, 0, cache_dir=tmp_path / "c")

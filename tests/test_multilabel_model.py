@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from pystanfldcrf import multilabel
-from pystanfldcrf.multilabel import MultiLabelFLDCRF
-from pystanfldcrf.multilabel_example import (
+from pystanfldcrf.experiments.multilabel_example import (
     accuracy,
     fit_independent,
     make_two_task_sequences,
     predict_independent,
 )
+from pystanfldcrf.multilabel import MultiLabelFLDCRF
 
 pytestmark = pytest.mark.compiler
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pystanfldcrf.features import DepthLines, flow_speed
-from pystanfldcrf.simulate import (
+from pystanfldcrf.simulator import (
     KINDS,
     NTU_CAMERAS,
     GapAcceptance,

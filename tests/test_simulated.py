@@ -11,10 +11,9 @@ import pandas as pd
 import pytest
 
 from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING, WINDOWS
-from pystanfldcrf.simulate import RoadLayout, simulate_scene
-from pystanfldcrf.simulated import scene_features
-from pystanfldcrf.simulated.analysis import pooled_curve, positive_context_ids
-from pystanfldcrf.simulated.context import (
+from pystanfldcrf.experiments.ntu_sim import scene_features
+from pystanfldcrf.experiments.ntu_sim.analysis import pooled_curve, positive_context_ids
+from pystanfldcrf.experiments.ntu_sim.context import (
     MAX_TIME_TO_ARRIVAL,
     camera_vehicle_offsets,
     link_tracks,
@@ -22,13 +21,14 @@ from pystanfldcrf.simulated.context import (
     time_to_arrival,
     track_velocities,
 )
-from pystanfldcrf.simulated.experiment import GROUPS, run_order
-from pystanfldcrf.simulated.leads import (
+from pystanfldcrf.experiments.ntu_sim.experiment import GROUPS, run_order
+from pystanfldcrf.experiments.ntu_sim.leads import (
     curve_crossing_time,
     paired_advance,
     stopping_lead_times,
 )
-from pystanfldcrf.simulated.scenes import SceneRecord
+from pystanfldcrf.experiments.ntu_sim.scenes import SceneRecord
+from pystanfldcrf.simulator import RoadLayout, simulate_scene
 
 
 def _table(pred_by_seq: dict[str, list[int]], event: int, fps: float = 15.0) -> pd.DataFrame:
@@ -274,7 +274,7 @@ def test_quick_demo_end_to_end(tmp_path, capsys):
     assert "Every feature of frame t reads frames up to t only" in report
     assert "filter's own prediction" in report and "interpolated" not in report
     # and the FLDCRF transition prior the systems were fitted with
-    from pystanfldcrf.simulated.experiment import SIM_TRANSITION_SIGMA2
+    from pystanfldcrf.experiments.ntu_sim.experiment import SIM_TRANSITION_SIGMA2
 
     assert res["protocol"]["transition_sigma2"] == SIM_TRANSITION_SIGMA2
     assert f"transition weights {SIM_TRANSITION_SIGMA2:g}" in report
@@ -302,8 +302,8 @@ def test_quick_full_protocol_selects_by_mt_and_resumes(tmp_path, capsys):
 
 
 def test_selection_summary_reads_the_inner_mt_of_each_fold():
-    from pystanfldcrf.simulated.analysis import selection_summary
-    from pystanfldcrf.simulated.report import _setting_text
+    from pystanfldcrf.experiments.ntu_sim.analysis import selection_summary
+    from pystanfldcrf.experiments.ntu_sim.report import _setting_text
 
     k11, k21 = '{"n_layers": 1, "n_states": 1}', '{"n_layers": 2, "n_states": 1}'
     entry = {"folds": [
@@ -323,8 +323,8 @@ def test_selection_summary_reads_the_inner_mt_of_each_fold():
 
 
 def test_true_approaching_context_keeps_only_vehicles_coming_towards_the_pedestrian():
-    from pystanfldcrf.simulate import Traffic, Vehicle
-    from pystanfldcrf.simulated.scenes import true_approaching_context
+    from pystanfldcrf.experiments.ntu_sim.scenes import true_approaching_context
+    from pystanfldcrf.simulator import Traffic, Vehicle
 
     s = simulate_scene("crossing", 0)
     x_ped = s.truth.ped_xy[0, 0]
@@ -345,7 +345,7 @@ def test_true_approaching_context_keeps_only_vehicles_coming_towards_the_pedestr
 
 def test_cached_family_stores_each_fit_and_returns_it_unchanged(tmp_path):
     from pystanfldcrf.evaluation import FitResult
-    from pystanfldcrf.simulated.fitcache import CachedFamily
+    from pystanfldcrf.experiments.ntu_sim.fitcache import CachedFamily
 
     calls = []
 
@@ -388,9 +388,9 @@ def test_cached_family_stores_each_fit_and_returns_it_unchanged(tmp_path):
 def test_a_rerun_from_the_fit_cache_says_so(tmp_path):
     """The nested protocol keeps every fit; a second run of the same system reads them all,
     and its record and report say how many, so its time is not taken for the fits'."""
-    from pystanfldcrf.simulated.experiment import ExperimentConfig, run_system
-    from pystanfldcrf.simulated.report import _cache_text
-    from pystanfldcrf.simulated.scenes import scene_seeds, simulate_records
+    from pystanfldcrf.experiments.ntu_sim.experiment import ExperimentConfig, run_system
+    from pystanfldcrf.experiments.ntu_sim.report import _cache_text
+    from pystanfldcrf.experiments.ntu_sim.scenes import scene_seeds, simulate_records
 
     cfg = ExperimentConfig(n_crossing=6, n_stopping=6, n_outer=2, n_inner=2, quick=True,
                            settings={"fldcrf": [{"n_layers": 1, "n_states": 1}]},

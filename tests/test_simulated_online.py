@@ -22,15 +22,15 @@ from pystanfldcrf.evaluation.records import (
     load_record,
     save_record,
 )
-from pystanfldcrf.simulate import SceneCamera, SimulationConfig, simulate_scene
-from pystanfldcrf.simulate.world import TrafficConfig
-from pystanfldcrf.simulated import ExperimentConfig, FeatureConstruction, scene_features
-from pystanfldcrf.simulated.experiment import cv_data
-from pystanfldcrf.simulated.scenes import (
+from pystanfldcrf.experiments.ntu_sim import ExperimentConfig, FeatureConstruction, scene_features
+from pystanfldcrf.experiments.ntu_sim.experiment import cv_data
+from pystanfldcrf.experiments.ntu_sim.scenes import (
     OFFLINE_CONSTRUCTION,
     scene_record,
     sequence_start,
 )
+from pystanfldcrf.simulator import SceneCamera, SimulationConfig, simulate_scene
+from pystanfldcrf.simulator.world import TrafficConfig
 
 
 def _features(table: pd.DataFrame) -> np.ndarray:
@@ -221,7 +221,7 @@ def test_records_of_the_reports_construction_are_refused_by_an_online_run(tmp_pa
 def test_the_report_states_the_construction_it_was_made_with():
     from dataclasses import asdict
 
-    from pystanfldcrf.simulated.report import construction_text
+    from pystanfldcrf.experiments.ntu_sim.report import construction_text
 
     def text(c: FeatureConstruction, cut=None) -> str:
         pr = {"feature_construction": dict(asdict(c), online=c.online)}

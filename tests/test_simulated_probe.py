@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pystanfldcrf.evaluation import stratified_group_kfold
-from pystanfldcrf.simulated.probe import fold_accuracy
+from pystanfldcrf.experiments.ntu_sim.probe import fold_accuracy
 
 
 def _folds(n: int, y: np.ndarray):

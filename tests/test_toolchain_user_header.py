@@ -4,16 +4,13 @@ installation (tests/fake_cmdstan.py imitates one for cmdstanpy)."""
 
 from __future__ import annotations
 
-import sys
 import textwrap
 from pathlib import Path
 
 import pytest
+from fake_cmdstan import calls, make_fake_cmdstan
 
 from pystanfldcrf import toolchain
-
-sys.path.insert(0, str(Path(__file__).parent))
-from fake_cmdstan import calls, make_fake_cmdstan  # noqa: E402
 
 pytestmark = pytest.mark.compiler
 

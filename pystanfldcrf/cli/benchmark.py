@@ -73,8 +73,9 @@ def _previous(out: str, args) -> dict | None:
 def run_crossing(args) -> int:
     from tqdm import tqdm
 
-    from ..benchmark.report import write_report
-    from ..benchmark.run import DEFAULT_SYSTEMS, run_benchmark
+    from pystanfldcrf.experiments.crossing_benchmark.report import write_report
+    from pystanfldcrf.experiments.crossing_benchmark.run import DEFAULT_SYSTEMS, run_benchmark
+
     from ..machine import machine_description
 
     models = ex.comma_list(args.models)

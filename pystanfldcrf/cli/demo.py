@@ -79,9 +79,9 @@ def _describe(cfg) -> str:
 def run(args) -> int:
     from tqdm import tqdm
 
-    from ..simulated import ExperimentConfig, run_experiment
-    from ..simulated.experiment import NTU_SYSTEMS
-    from ..simulated.report import window_lines
+    from pystanfldcrf.experiments.ntu_sim import ExperimentConfig, run_experiment
+    from pystanfldcrf.experiments.ntu_sim.experiment import NTU_SYSTEMS
+    from pystanfldcrf.experiments.ntu_sim.report import window_lines
 
     if args.jobs < 1:
         print("error: --jobs must be at least 1", file=sys.stderr)
@@ -109,7 +109,7 @@ def run(args) -> int:
     if args.no_fit_cache:
         cfg.cache_fits = False
     if args.offline_features:
-        from ..simulated import OFFLINE_CONSTRUCTION
+        from pystanfldcrf.experiments.ntu_sim import OFFLINE_CONSTRUCTION
         cfg.features = OFFLINE_CONSTRUCTION
     out = args.out or ("reports/simulated" if args.full else "demo-output")
     if Path(out).exists() and not Path(out).is_dir():

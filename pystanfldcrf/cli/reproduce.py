@@ -53,7 +53,7 @@ def register(subparsers) -> None:
 def run_jaad(args) -> int:
     from tqdm import tqdm
 
-    from ..jaad import protocol, runs
+    from pystanfldcrf.experiments.jaad import protocol, runs
 
     models = ex.comma_list(args.models)
     if not models:
