@@ -6,8 +6,12 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from pystanfldcrf.benchmark.report import PAPER_TRACKS, PUBLISHED_PCPA, PUBLISHED_TABLE2
-from pystanfldcrf.jaad.report.paper import PAPER_NUMBERS
+from pystanfldcrf.experiments.crossing_benchmark.report import (
+    PAPER_TRACKS,
+    PUBLISHED_PCPA,
+    PUBLISHED_TABLE2,
+)
+from pystanfldcrf.experiments.jaad.report.paper import PAPER_NUMBERS
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "paper-results.md"
 
