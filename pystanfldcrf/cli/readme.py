@@ -46,7 +46,7 @@ def inner_mt(system: dict) -> float | None:
 
 
 def jaad_rows(doc: dict | None) -> list[tuple[str, str, str, str]]:
-    from pystanfldcrf.jaad.report.paper import PAPER_NUMBERS
+    from pystanfldcrf.experiments.jaad.report.paper import PAPER_NUMBERS
 
     link = "[jaad](reports/jaad/README.md)"
     if doc is None:
@@ -111,7 +111,11 @@ def sim_rows(doc: dict | None) -> list[tuple[str, str, str, str]]:
 
 
 def benchmark_rows(doc: dict | None) -> list[tuple[str, str, str, str]]:
-    from pystanfldcrf.benchmark.report import PUBLISHED_PCPA, PUBLISHED_TABLE2, SUBSET_NAMES
+    from pystanfldcrf.experiments.crossing_benchmark.report import (
+        PUBLISHED_PCPA,
+        PUBLISHED_TABLE2,
+        SUBSET_NAMES,
+    )
 
     link = "[benchmark](reports/benchmark/README.md)"
     if doc is None:

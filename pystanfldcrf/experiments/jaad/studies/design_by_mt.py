@@ -26,7 +26,7 @@ by mt alone. Variants and rule, fixed before the run:
 - Rule: the variant of highest mean inner mt; a tie (within 0.001) goes to the present
   design's value.
 
-Run: ``python benchmarks/jaad_design_mt.py --jobs 2`` (writes
+Run: ``python -m pystanfldcrf.experiments.jaad.studies.design_by_mt --jobs 2`` (writes
 reports/jaad/studies/design_by_mt.md and design_by_mt.json).
 """
 
@@ -42,16 +42,13 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import jaad_diagnostics as jd  # noqa: E402  (the rounds' inner-CV machinery)
-
-from pystanfldcrf import atomic  # noqa: E402
-from pystanfldcrf.evaluation import WINDOWS, aligned_table, mt_components, nested_folds  # noqa: E402
-from pystanfldcrf.features import SHAPE_COLUMNS  # noqa: E402
-from pystanfldcrf.jaad import features as jf  # noqa: E402
-from pystanfldcrf.jaad import protocol as jp  # noqa: E402
-from pystanfldcrf.machine import machine_description  # noqa: E402
+from pystanfldcrf import atomic
+from pystanfldcrf.evaluation import WINDOWS, aligned_table, mt_components, nested_folds
+from pystanfldcrf.experiments.jaad import features as jf
+from pystanfldcrf.experiments.jaad import protocol as jp
+from pystanfldcrf.experiments.jaad.studies import diagnostics as jd
+from pystanfldcrf.features import SHAPE_COLUMNS
+from pystanfldcrf.machine import machine_description
 
 PRESENT = {"method": jf.MOTION_METHOD, "orientation": jf.MOTION_ORIENTATION,
            "speeds": jf.LATERAL_SPEEDS, "start": jf.FILTER_FROM,
@@ -153,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
                        "chosen": chosen["values"],
                        "present": [_cell(v) for v in present]})
     wall = time.perf_counter() - t_start
-    doc = {"command": "python benchmarks/jaad_design_mt.py --jobs 2",
+    doc = {"command": "python -m pystanfldcrf.experiments.jaad.studies.design_by_mt --jobs 2",
            "machine": machine_description(), "minutes": round(wall / 60, 1),
            "present": {k: _cell(v) for k, v in PRESENT.items()},
            "chosen": {k: _cell(v) for k, v in design.items()}, "rounds": rounds}
