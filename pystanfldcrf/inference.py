@@ -1,16 +1,30 @@
 """Exact FLDCRF inference in numpy: likelihood, filtering, smoothing, Viterbi, streaming.
 
-Everything follows docs/fldcrf-model.md and works in log space on tensors of joint
-states: a quantity over joint states has shape ``(..., S_1, ..., S_L)`` (axis l = state
-of layer l, leading axes = frames and/or a batch of sequences). Excluded joint states
-(outside the partition space, or inconsistent with a clamped label) carry ``-inf``.
+Everything follows docs/fldcrf-model.md. A quantity over joint states has shape
+``(..., S_1, ..., S_L)`` (axis l = state of layer l, leading axes = frames and/or a batch
+of sequences). Excluded joint states (outside the partition space, or inconsistent with a
+clamped label: :meth:`Layout.label_mask`) carry ``-inf`` in log space.
 
-One forward step is exact with the transition inside the sum over the previous state,
+Every engine is built from three step functions over the joint state space, each defined
+once here:
 
-    log alpha_t(j) = node_t(j) + LSE_i [ log alpha_{t-1}(i) + sum_l A_l(i_l, j_l) ],
+- the filter step :func:`forward_step`,
+  ``log alpha_t(j) = node_t(j) + LSE_i [ log alpha_{t-1}(i) + sum_l A_l(i_l, j_l) ]``;
+- the backward step :func:`backward_step`,
+  ``log beta_t(i) = LSE_j [ sum_l A_l(i_l, j_l) + node_{t+1}(j) + log beta_{t+1}(j) ]``;
+- the Viterbi step :func:`viterbi_step` (the filter step with max for LSE, and its
+  argmaxes).
 
-and is done layer by layer (the transition factors over layers), so a step costs
-prod(S) * sum(S) operations instead of prod(S)^2.
+In log space they run layer by layer (the transition factors over layers, so a step
+costs prod(S) * sum(S) operations instead of prod(S)^2); :func:`forward`,
+:func:`backward`, :func:`log_partition`, :func:`log_likelihood`, :func:`filter_proba`,
+:func:`smooth_proba`, :func:`viterbi_states`, the multi-label model
+(:mod:`pystanfldcrf.multilabel`) and the exact path of the streaming filter use them so.
+The batched passes (:func:`batch_proba`, :func:`batch_log_likelihood`) and
+:class:`StreamingFilter` take the same filter and backward steps in scaled probability
+space over the flattened joint states (:func:`scaled_forward_step`,
+:func:`scaled_backward_step`: one dense J x J product per step for a whole batch) and fall
+back to the log-space engine for a sequence whose sums underflow.
 
 Inputs ``x`` are the model's (already standardised) feature arrays ``(T, D)``; labels
 ``y`` are integer label indices 0..K-1.
@@ -31,6 +45,10 @@ __all__ = [
     "node_potentials",
     "partition_mask",
     "forward_step",
+    "backward_step",
+    "viterbi_step",
+    "scaled_forward_step",
+    "scaled_backward_step",
     "forward",
     "backward",
     "log_sum_exp",
@@ -39,11 +57,14 @@ __all__ = [
     "log_likelihood",
     "total_log_likelihood",
     "log_prior",
-    "objective",
     "label_proba",
     "filter_proba",
     "smooth_proba",
     "viterbi",
+    "viterbi_states",
+    "batch_proba",
+    "batch_log_partition",
+    "batch_log_likelihood",
     "StreamingFilter",
 ]
 
@@ -113,10 +134,9 @@ def _restrict(node: np.ndarray, allowed: np.ndarray | None) -> np.ndarray:
 
 
 def _clamp(node: np.ndarray, layout: Layout, y: np.ndarray) -> np.ndarray:
-    """Keep, at frame t, only the joint states whose layers all carry label y_t."""
-    labels = layout.joint_labels()
-    y = np.asarray(y).reshape((-1,) + (1,) * layout.n_layers)
-    return np.where(labels[None] == y, node, -np.inf)
+    """Keep, at frame t, only the joint states that carry the labels y_t
+    (:meth:`Layout.label_mask`: every layer label y_t, or layer l label y_t[l])."""
+    return np.where(layout.label_mask(y), node, -np.inf)
 
 
 # ------------------------------------------------------------ factored steps
@@ -130,25 +150,28 @@ def _layer_by_layer(a: np.ndarray, transitions: Sequence[np.ndarray],
     return a
 
 
-def _transition_step(log_alpha: np.ndarray, transitions: Sequence[np.ndarray]) -> np.ndarray:
-    """LSE_i [log_alpha(..., i) + sum_l A_l(i_l, j_l)], one layer at a time."""
-    # sum over the from-state of layer l
-    return _layer_by_layer(log_alpha, transitions,
-                           lambda a, A: _lse(a[..., :, None] + A, axis=-2))
+def forward_step(log_alpha: np.ndarray | None, node_t: np.ndarray,
+                 transitions: Sequence[np.ndarray]) -> np.ndarray:
+    """The filter step: log alpha_t from log alpha_{t-1} (None at the first frame) and
+    node_t, ``node_t(j) + LSE_i [log_alpha(..., i) + sum_l A_l(i_l, j_l)]`` (the sum over
+    the from-state of one layer at a time)."""
+    if log_alpha is None:
+        return node_t
+    return node_t + _layer_by_layer(log_alpha, transitions,
+                                    lambda a, A: _lse(a[..., :, None] + A, axis=-2))
 
 
-def _backward_step(v: np.ndarray, transitions: Sequence[np.ndarray]) -> np.ndarray:
-    """LSE_j [sum_l A_l(i_l, j_l) + v(..., j)], one layer at a time."""
-    # sum over the to-state of layer l
+def backward_step(v: np.ndarray, transitions: Sequence[np.ndarray]) -> np.ndarray:
+    """The backward step: ``LSE_j [sum_l A_l(i_l, j_l) + v(..., j)]`` with
+    v = node_{t+1} + log beta_{t+1} (the sum over the to-state of one layer at a time)."""
     return _layer_by_layer(v, transitions, lambda a, A: _lse(A + a[..., None, :], axis=-1))
 
 
-def _max_step(score: np.ndarray, transitions: Sequence[np.ndarray]
-              ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """max_i [score(i) + sum_l A_l(i_l, j_l)] layer by layer, with per-layer argmaxes.
-
-    ``pointers[l]`` is indexed by (j_1..j_l, i_{l+1}..i_L) and gives i_l.
-    """
+def viterbi_step(score: np.ndarray, transitions: Sequence[np.ndarray]
+                 ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The Viterbi step: ``max_i [score(i) + sum_l A_l(i_l, j_l)]`` layer by layer, with
+    per-layer argmaxes: ``pointers[l]`` is indexed by (j_1..j_l, i_{l+1}..i_L) and gives
+    i_l."""
     L = len(transitions)
     a = score
     pointers = []
@@ -161,15 +184,29 @@ def _max_step(score: np.ndarray, transitions: Sequence[np.ndarray]
     return a, pointers
 
 
+def scaled_forward_step(a: np.ndarray, er: np.ndarray, E: np.ndarray, en_t: np.ndarray,
+                        u: np.ndarray | None = None, q: np.ndarray | None = None,
+                        out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The filter step in scaled probability space over flattened joint states: with
+    ``a`` the previous alphas normalised to sum 1 (..., J), ``E = exp(logA - r)`` (rows
+    with maximum 1), ``er = exp(r - max r)`` and ``en_t = exp(node_t - max node_t)``,
+    ``q = (a * er) E``; returns (q, q * en_t), the second the unnormalised alphas.
+    ``u``, ``q``, ``out``: optional buffers. The caller checks q against underflow."""
+    u = np.multiply(a, er, out=u)
+    q = np.matmul(u, E, out=q)
+    return q, np.multiply(q, en_t, out=out)
+
+
+def scaled_backward_step(beta: np.ndarray, ec: np.ndarray, Fc: np.ndarray,
+                         en_next: np.ndarray) -> np.ndarray:
+    """The backward step in scaled probability space: with ``Fc = exp(logA - c)``
+    (columns with maximum 1) and ``ec = exp(c - max c)``, the unnormalised betas of frame
+    t from the normalised betas and scaled node factors of frame t + 1,
+    ``(en_{t+1} * beta_{t+1} * ec) Fc'``."""
+    return (en_next * beta * ec) @ Fc.T
+
+
 # ----------------------------------------------------------- forward/backward
-def forward_step(log_alpha: np.ndarray | None, node_t: np.ndarray,
-                 transitions: Sequence[np.ndarray]) -> np.ndarray:
-    """log alpha_t from log alpha_{t-1} (None at the first frame) and node_t."""
-    if log_alpha is None:
-        return node_t
-    return node_t + _transition_step(log_alpha, transitions)
-
-
 def forward(node: np.ndarray, transitions: Sequence[np.ndarray]) -> np.ndarray:
     """Unnormalised log alphas, same shape as ``node`` (frames on axis 0)."""
     out = np.empty_like(node)
@@ -183,7 +220,7 @@ def backward(node: np.ndarray, transitions: Sequence[np.ndarray]) -> np.ndarray:
     """Log betas: beta_T = 0, beta_t(i) = LSE_j [A(i, j) + node_{t+1}(j) + beta_{t+1}(j)]."""
     out = np.zeros_like(node)
     for t in range(len(node) - 2, -1, -1):
-        out[t] = _backward_step(node[t + 1] + out[t + 1], transitions)
+        out[t] = backward_step(node[t + 1] + out[t + 1], transitions)
     # states outside the space (node = -inf) keep a finite beta; their alpha is -inf
     return out
 
@@ -192,9 +229,9 @@ def _log_sum_paths(node: np.ndarray, transitions: Sequence[np.ndarray],
                    n_layers: int) -> np.ndarray:
     """log sum over hidden paths of exp(sum_t phi_t); node may have batch axes after
     the frame axis: (T, ..., S_1..S_L) -> (...)."""
-    a = node[0]
-    for t in range(1, len(node)):
-        a = node[t] + _transition_step(a, transitions)
+    a = None
+    for node_t in node:
+        a = forward_step(a, node_t, transitions)
     return _lse(a, axis=tuple(range(-n_layers, 0)))
 
 
@@ -225,7 +262,8 @@ def log_likelihood(params: dict[str, Any], layout: Layout, x: np.ndarray, y: np.
 
 def total_log_likelihood(params: dict[str, Any], layout: Layout, xs: Sequence[np.ndarray],
                          ys: Sequence[np.ndarray], partition: str = "full") -> float:
-    """sum_n log P(y_n | x_n); sequences of equal length are processed as one batch."""
+    """sum_n log P(y_n | x_n) in log space; sequences of equal length are processed as one
+    batch (the log-space engine that reports/performance.md times)."""
     by_len: dict[int, list[int]] = {}
     for i, x in enumerate(xs):
         by_len.setdefault(len(x), []).append(i)
@@ -252,12 +290,6 @@ def log_prior(params: dict[str, Any], sigma2: dict[str, float]) -> float:
         ss = sum(float(np.sum(np.square(v))) for v in vals)
         total -= ss / (2.0 * float(sigma2[group]))
     return total
-
-
-def objective(params: dict[str, Any], layout: Layout, xs: Sequence[np.ndarray],
-              ys: Sequence[np.ndarray], partition: str, sigma2: dict[str, float]) -> float:
-    """sum_n log P(y_n | x_n) - sum theta^2 / (2 sigma^2): what training maximises."""
-    return total_log_likelihood(params, layout, xs, ys, partition) + log_prior(params, sigma2)
 
 
 # -------------------------------------------------------------- marginals
@@ -289,6 +321,27 @@ def smooth_proba(params: dict[str, Any], layout: Layout, x: np.ndarray,
     return label_proba(forward(node, A) + backward(node, A), layout)
 
 
+def viterbi_states(node: np.ndarray, transitions: Sequence[np.ndarray]) -> np.ndarray:
+    """Joint states (T, L) of the most probable hidden path under node potentials
+    ``node`` (T, S_1..S_L; excluded states -inf), by :func:`viterbi_step` and
+    backtracking."""
+    T, L = len(node), len(transitions)
+    score = node[0]
+    back: list[list[np.ndarray]] = []
+    for t in range(1, T):
+        best, pointers = viterbi_step(score, transitions)
+        score = node[t] + best
+        back.append(pointers)
+    state = np.unravel_index(int(np.argmax(score)), score.shape)
+    path = [tuple(int(s) for s in state)]
+    for pointers in reversed(back):
+        idx = list(path[-1])
+        for li in range(L - 1, -1, -1):
+            idx[li] = int(pointers[li][tuple(idx)])
+        path.append(tuple(idx))
+    return np.array(path[::-1], dtype=np.int64).reshape(T, L)
+
+
 def viterbi(params: dict[str, Any], layout: Layout, x: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray]:
     """Most probable label-consistent joint hidden path.
@@ -297,22 +350,7 @@ def viterbi(params: dict[str, Any], layout: Layout, x: np.ndarray
     Z is a constant of the sequence.
     """
     node = _restrict(node_potentials(params, layout, x), layout.consistent_mask())
-    A = params["transition"]
-    T, L = len(node), layout.n_layers
-    score = node[0]
-    back: list[list[np.ndarray]] = []
-    for t in range(1, T):
-        best, pointers = _max_step(score, A)
-        score = node[t] + best
-        back.append(pointers)
-    state = np.unravel_index(int(np.argmax(score)), layout.sizes)
-    path = [tuple(int(s) for s in state)]
-    for pointers in reversed(back):
-        idx = list(path[-1])
-        for li in range(L - 1, -1, -1):
-            idx[li] = int(pointers[li][tuple(idx)])
-        path.append(tuple(idx))
-    states = np.array(path[::-1], dtype=np.int64).reshape(T, L)
+    states = viterbi_states(node, params["transition"])
     labels = states[:, 0] // layout.n_states[0]
     return labels, states
 
@@ -344,7 +382,6 @@ class StreamingFilter:
         batch = _Batch(params, layout, partition)
         keep = (np.arange(batch.J) if batch.allowed is None
                 else np.flatnonzero(batch.allowed))
-        self._keep = keep
         # node(x) = selector' [W_l ((x - mean) / scale)[C_l] + b_l]_l + psi, restricted
         W_full = np.zeros((sum(layout.sizes), self._D))
         b_full = np.concatenate([np.asarray(b, dtype=float) for b in params["bias"]])
@@ -358,16 +395,15 @@ class StreamingFilter:
         self._M = np.ascontiguousarray(M)
         self._c = sel @ (b_full - W_full @ (mean_v / scale_v)) + batch.psi[keep]
         self._mean, self._scale = mean_v, scale_v
-        self._Et = np.ascontiguousarray(batch.E[np.ix_(keep, keep)].T)   # q = E' u
-        er = batch.er[keep]
-        self._er = er
+        self._E = np.ascontiguousarray(batch.E[np.ix_(keep, keep)])
+        self._er = batch.er[keep]
         self._label_t = np.ascontiguousarray(batch.label_matrix[keep].T)  # (K, J')
         self._full_index = keep
-        self._partition = partition
         n = len(keep)
         self._node = np.empty(n)
         self._q = np.empty(n)
         self._u = np.empty(n)
+        self._v = np.empty(n)
         self._alpha = np.empty(n)
         self._m = np.empty(layout.n_labels)
         self._started = False
@@ -403,12 +439,11 @@ class StreamingFilter:
         node -= top
         np.exp(node, out=node)
         if self._started:
-            u = self._u
-            np.multiply(alpha, self._er, out=u)
-            np.dot(self._Et, u, out=self._q)
-            if not float(self._q.min()) > _FLOOR:
+            q, v = scaled_forward_step(alpha, self._er, self._E, node, u=self._u, q=self._q,
+                                       out=self._v)
+            if not float(q.min()) > _FLOOR:
                 return self._exact_update(x, from_alpha=True)
-            np.multiply(self._q, node, out=alpha)
+            alpha[:] = v
         else:
             alpha[:] = node
             self._started = True
@@ -441,10 +476,7 @@ class StreamingFilter:
                                       strict=True):
             node += (W @ z[cols] + b)[digits]
         node = node.reshape(self._sizes)
-        if self._log_alpha is None:
-            a = node
-        else:
-            a = node + _transition_step(self._log_alpha, self._A)
+        a = forward_step(self._log_alpha, node, self._A)
         a = a - _lse(a, axis=None)
         self._log_alpha = a
         return label_proba(a, self._layout)
@@ -553,10 +585,9 @@ class _Batch:
             alpha[0] = a
         for t in range(1, T_max):
             n = int(n_active[t])
-            q = (a[:n] * self.er) @ self.E
+            q, v = scaled_forward_step(a[:n], self.er, self.E, en[t, :n])
             low = q if allowed is None else np.where(allowed[t, :n], q, np.inf)
             bad[:n] |= ~(low.min(axis=1) > _FLOOR)
-            v = q * en[t, :n]
             s = v.sum(axis=1)
             ok = s > 1e-200
             bad[:n] |= ~ok
@@ -576,8 +607,7 @@ class _Batch:
         bad = np.zeros(B, dtype=bool)
         for t in range(T_max - 1, 0, -1):
             n = int(n_active[t])
-            y = en[t, :n] * beta[t, :n] * self.ec
-            p = y @ self.Fc.T
+            p = scaled_backward_step(beta[t, :n], self.ec, self.Fc, en[t, :n])
             low = p if allowed is None else np.where(allowed[t - 1, :n], p, np.inf)
             bad[:n] |= ~(low.min(axis=1) > _FLOOR)
             s = p.sum(axis=1)
@@ -655,7 +685,7 @@ def batch_log_likelihood(params: dict[str, Any], layout: Layout, xs: Sequence[np
     nodes = batch.nodes(xs)
     order, n_active, en, n_max, allowed = batch.padded(nodes)
     _, log_z, bad = batch.forward(en, n_max, n_active, allowed, keep=False)
-    masks = [batch.labels[None, :] == np.asarray(y)[:, None] for y in ys]
+    masks = [layout.label_mask(y).reshape(len(y), -1) for y in ys]
     order_c, n_active_c, en_c, n_max_c, allowed_c = batch.padded(nodes, masks)
     _, log_num, bad_c = batch.forward(en_c, n_max_c, n_active_c, allowed_c, keep=False)
     out = np.empty(len(xs))

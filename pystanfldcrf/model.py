@@ -24,17 +24,12 @@ from pystanfldcrf.estimator import (
     FORMAT_VERSION,
     ConvergenceWarning,
     FLDCRFEstimator,
-    check_sample_weight,
     encode_labels,
-    weighted_standardization,
 )
 from pystanfldcrf.sequences import as_label_sequences
-from pystanfldcrf.stan_io import write_stan_data
 from pystanfldcrf.structure import Layout
 
-__all__ = ["FLDCRF", "ConvergenceWarning", "FORMAT", "FORMAT_VERSION",
-           # re-exported from their modules for existing imports
-           "check_sample_weight", "weighted_standardization", "write_stan_data"]
+__all__ = ["FLDCRF", "ConvergenceWarning", "FORMAT", "FORMAT_VERSION"]
 
 FORMAT = "pystanfldcrf.FLDCRF"
 
@@ -83,9 +78,7 @@ class FLDCRF(FLDCRFEstimator):
     layout_ : the :class:`~pystanfldcrf.structure.Layout` (sizes, input columns).
 
     One label per layer is :class:`pystanfldcrf.MultiLabelFLDCRF`, a sibling class with
-    the same settings and methods. ``FLDCRF(..., multilabel=True)``, which used to return
-    one (with that class's own default ``n_states=2``), is gone: it raises a TypeError
-    that names the class to use.
+    the same settings and methods.
     """
 
     #: the Stan program fit() runs (a subclass may use "fldcrf_reference", the same log
@@ -94,13 +87,6 @@ class FLDCRF(FLDCRFEstimator):
     _format = FORMAT
     _kind = "FLDCRF"
     _a_kind = "an FLDCRF"
-
-    def __new__(cls, *args: Any, **kwargs: Any) -> FLDCRF:
-        if "multilabel" in kwargs:
-            raise TypeError("FLDCRF has no 'multilabel' setting: the multi-label model is "
-                            "pystanfldcrf.MultiLabelFLDCRF (same settings, default "
-                            "n_states=2)")
-        return super().__new__(cls)
 
     # ----------------------------------------------------------- label hooks
     def _check_partition(self) -> None:

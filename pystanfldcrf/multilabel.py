@@ -6,9 +6,10 @@ function sums over every joint state, which in the multi-label model is exactly 
 of all label tuples, so sum_y P(y | x) = 1; the clamped numerator fixes every layer's
 label at every frame (prod_l N_l joint states per frame).
 
-The numpy engine reuses the single-label engine's potentials and factored forward /
-backward recursions (:mod:`pystanfldcrf.inference`) on a :class:`MultiLabelLayout`;
-only the clamping, the per-layer label marginals and Viterbi differ. The Stan program
+The numpy engine is the single-label engine's (:mod:`pystanfldcrf.inference`: potentials,
+forward, backward and Viterbi steps, ``log_likelihood``) on a :class:`MultiLabelLayout`,
+whose :meth:`~MultiLabelLayout.label_mask` clamps every layer to its own label; only the
+per-layer label marginals (``layer_*`` functions) are its own. The Stan program
 is ``stan/fldcrf_multilabel.stan``.
 
     m = MultiLabelFLDCRF(n_layers=2, n_states=2)
@@ -36,11 +37,10 @@ __all__ = [
     "MultiLabelLayout",
     "MultiLabelFLDCRF",
     "MultiLabelStreamingFilter",
-    "log_likelihood",
-    "total_log_likelihood",
-    "filter_proba",
-    "smooth_proba",
-    "viterbi",
+    "layer_filter_proba",
+    "layer_smooth_proba",
+    "layer_viterbi",
+    "layer_marginals",
     "as_multilabel_sequences",
 ]
 
@@ -95,45 +95,18 @@ class MultiLabelLayout(Layout):
         shape[layer] = self.sizes[layer]
         return self.state_labels(layer).reshape(shape)
 
+    def label_mask(self, y: np.ndarray) -> np.ndarray:
+        """Boolean (T, S_1, ..., S_L): at frame t, the joint states whose layer l has label
+        ``y[t, l]`` for every l (``y``: (T, L) label indices)."""
+        y = np.asarray(y)
+        keep = np.ones((len(y), *self.sizes), dtype=bool)
+        extra = (1,) * self.n_layers
+        for li in range(self.n_layers):
+            keep &= self.layer_labels(li)[None] == y[:, li].reshape((-1,) + extra)
+        return keep
+
 
 # ===================================================================== engine
-def _clamp(node: np.ndarray, layout: MultiLabelLayout, y: np.ndarray) -> np.ndarray:
-    """Keep at frame t only the joint states whose layer l has label y[t, l], every l."""
-    y = np.asarray(y)
-    keep = np.ones(node.shape, dtype=bool)
-    extra = (1,) * layout.n_layers
-    for li in range(layout.n_layers):
-        keep &= layout.layer_labels(li)[None] == y[:, li].reshape((-1,) + extra)
-    return np.where(keep, node, -np.inf)
-
-
-def _log_total(log_alpha_last: np.ndarray, layout: MultiLabelLayout) -> float:
-    return float(inference.log_sum_exp(log_alpha_last, axis=tuple(range(-layout.n_layers, 0))))
-
-
-def log_likelihood(params: dict[str, Any], layout: MultiLabelLayout, x: np.ndarray,
-                   y: np.ndarray) -> float:
-    """log P(y | x) of one sequence; y is (T, L) label indices (nats)."""
-    node = inference.node_potentials(params, layout, x)
-    A = params["transition"]
-    num = inference.forward(_clamp(node, layout, y), A)[-1]
-    logz = inference.forward(node, A)[-1]
-    return _log_total(num, layout) - _log_total(logz, layout)
-
-
-def total_log_likelihood(params: dict[str, Any], layout: MultiLabelLayout,
-                         xs: list[np.ndarray], ys: list[np.ndarray]) -> float:
-    """sum_n log P(y_n | x_n)."""
-    return float(sum(log_likelihood(params, layout, x, y) for x, y in zip(xs, ys,
-                                                                           strict=True)))
-
-
-def objective(params: dict[str, Any], layout: MultiLabelLayout, xs: list[np.ndarray],
-              ys: list[np.ndarray], sigma2: dict[str, float]) -> float:
-    """What training maximises: log-likelihood - sum theta^2 / (2 sigma^2)."""
-    return total_log_likelihood(params, layout, xs, ys) + inference.log_prior(params, sigma2)
-
-
 def layer_marginals(log_q: np.ndarray, layout: MultiLabelLayout) -> list[np.ndarray]:
     """Per-layer label probabilities from log joint-state weights (T, S_1..S_L).
 
@@ -151,51 +124,27 @@ def layer_marginals(log_q: np.ndarray, layout: MultiLabelLayout) -> list[np.ndar
     return out
 
 
-def filter_proba(params: dict[str, Any], layout: MultiLabelLayout, x: np.ndarray
-                 ) -> list[np.ndarray]:
+def layer_filter_proba(params: dict[str, Any], layout: MultiLabelLayout, x: np.ndarray
+                       ) -> list[np.ndarray]:
     """P(y_{l,t} = k | x_1..x_t): a list of L arrays (T, K_l)."""
     node = inference.node_potentials(params, layout, x)
     return layer_marginals(inference.forward(node, params["transition"]), layout)
 
 
-def smooth_proba(params: dict[str, Any], layout: MultiLabelLayout, x: np.ndarray
-                 ) -> list[np.ndarray]:
+def layer_smooth_proba(params: dict[str, Any], layout: MultiLabelLayout, x: np.ndarray
+                       ) -> list[np.ndarray]:
     """P(y_{l,t} = k | x_1..x_T): a list of L arrays (T, K_l)."""
     node = inference.node_potentials(params, layout, x)
     A = params["transition"]
     return layer_marginals(inference.forward(node, A) + inference.backward(node, A), layout)
 
 
-def _joint_transition(transitions: list[np.ndarray], layout: MultiLabelLayout) -> np.ndarray:
-    """(J, J) matrix sum_l A_l(i_l, j_l) over joint states flattened in C order."""
-    digits = np.unravel_index(np.arange(int(np.prod(layout.sizes))), layout.sizes)
-    out = np.zeros((len(digits[0]), len(digits[0])))
-    for A, d in zip(transitions, digits, strict=True):
-        out += np.asarray(A)[d[:, None], d[None, :]]
-    return out
-
-
-def viterbi(params: dict[str, Any], layout: MultiLabelLayout, x: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """Most probable joint hidden path; returns (labels (T, L), states (T, L)).
-
-    Max-product over the flattened joint states (J^2 per frame; J = prod S_l is small
-    for the layer counts this model is used with).
-    """
-    node = inference.node_potentials(params, layout, x).reshape(len(x), -1)
-    trans = _joint_transition(params["transition"], layout)
-    T = len(node)
-    score = node[0]
-    back = np.empty((T, node.shape[1]), dtype=np.int64)
-    for t in range(1, T):
-        cand = score[:, None] + trans
-        back[t] = np.argmax(cand, axis=0)
-        score = node[t] + cand[back[t], np.arange(cand.shape[1])]
-    path = np.empty(T, dtype=np.int64)
-    path[-1] = int(np.argmax(score))
-    for t in range(T - 1, 0, -1):
-        path[t - 1] = back[t, path[t]]
-    states = np.stack(np.unravel_index(path, layout.sizes), axis=-1).astype(np.int64)
+def layer_viterbi(params: dict[str, Any], layout: MultiLabelLayout, x: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Most probable joint hidden path (:func:`pystanfldcrf.inference.viterbi_states`, over
+    every joint state); returns (labels (T, L), states (T, L))."""
+    node = inference.node_potentials(params, layout, x)
+    states = inference.viterbi_states(node, params["transition"])
     labels = states // np.asarray(layout.n_states)[None, :]
     return labels, states
 
@@ -213,7 +162,7 @@ def _restore_layers(per_seq: list[list[np.ndarray]], kind: str) -> Any:
 class MultiLabelStreamingFilter:
     """Online filter of a multi-label model: one :meth:`update` per raw frame gives
     P(y_{l,t} = k | x_1..x_t) for every layer, exactly the forward pass of
-    :func:`filter_proba` (in log space, normalised every frame)."""
+    :func:`layer_filter_proba` (in log space, normalised every frame)."""
 
     def __init__(self, params: dict[str, Any], layout: MultiLabelLayout,
                  mean: np.ndarray | None = None, scale: np.ndarray | None = None) -> None:
@@ -318,7 +267,7 @@ class MultiLabelFLDCRF(FLDCRFEstimator):
 
     def _proba_one(self, params: dict[str, Any], x: np.ndarray, mode: str
                    ) -> list[np.ndarray]:
-        fn = filter_proba if mode == "filter" else smooth_proba
+        fn = layer_filter_proba if mode == "filter" else layer_smooth_proba
         return fn(params, self.layout_, x)
 
     def _restore_proba(self, per_seq: list[Any], kind: str) -> Any:
@@ -335,10 +284,10 @@ class MultiLabelFLDCRF(FLDCRFEstimator):
         return self._labels(np.stack([np.argmax(p, axis=-1) for p in proba], axis=1))
 
     def _decode_one(self, x: np.ndarray) -> np.ndarray:
-        return self._labels(viterbi(self.params_, self.layout_, x)[0])
+        return self._labels(layer_viterbi(self.params_, self.layout_, x)[0])
 
     def _log_likelihoods(self, xs: list[np.ndarray], ys: list[np.ndarray]) -> np.ndarray:
-        return np.array([log_likelihood(self.params_, self.layout_, x, y)
+        return np.array([inference.log_likelihood(self.params_, self.layout_, x, y)
                          for x, y in zip(xs, ys, strict=True)])
 
     def online_filter(self) -> MultiLabelStreamingFilter:

@@ -121,6 +121,12 @@ class Layout:
         """Boolean tensor (S_1, ..., S_L): all layers sit in the same label block."""
         return self.joint_labels() >= 0
 
+    def label_mask(self, y: np.ndarray) -> np.ndarray:
+        """Boolean (T, S_1, ..., S_L): at frame t, the joint states whose layers all carry
+        label ``y[t]`` (the states the clamped numerator sums over)."""
+        y = np.asarray(y).reshape((-1,) + (1,) * self.n_layers)
+        return self.joint_labels()[None] == y
+
     # --------------------------------------------------------- parameters
     def param_shapes(self) -> dict[str, Any]:
         S = self.sizes

@@ -13,7 +13,7 @@ import pytest
 
 from pystanfldcrf import FLDCRF, bayes, inference
 from pystanfldcrf.experiments.multilabel_example import make_two_task_sequences
-from pystanfldcrf.multilabel import MultiLabelFLDCRF, smooth_proba
+from pystanfldcrf.multilabel import MultiLabelFLDCRF, layer_smooth_proba
 
 pytestmark = pytest.mark.compiler
 
@@ -63,7 +63,7 @@ def test_credible_intervals_bracket_the_mean(problem, sampled):
     # the mean is the average of the per-draw filtered probabilities
     xz = (xs[0] - sampled.mean_) / sampled.scale_
     kept = sampled.posterior_._kept
-    direct = np.mean([smooth_proba(sampled.posterior_.draws[d], sampled.layout_, xz)[0]
+    direct = np.mean([layer_smooth_proba(sampled.posterior_.draws[d], sampled.layout_, xz)[0]
                       for d in kept], axis=0)
     smooth = sampled.predict_proba(xs[:1], mode="smooth")[0][0]
     np.testing.assert_allclose(smooth, direct, atol=1e-12)
@@ -95,7 +95,7 @@ def test_label_level_predictions_stable_across_chains(problem, sampled):
     xs, _ = problem
     xz = [(x - sampled.mean_) / sampled.scale_ for x in xs]
     per_chain = sampled.posterior_.chain_proba(
-        lambda p, x: smooth_proba(p, sampled.layout_, x), xz)
+        lambda p, x: layer_smooth_proba(p, sampled.layout_, x), xz)
     assert sorted(per_chain) == [0, 1]
     diffs = [np.abs(per_chain[0][i][li] - per_chain[1][i][li]).max()
              for i in range(len(xs)) for li in range(2)]
@@ -112,7 +112,7 @@ def test_permuting_hidden_states_leaves_label_probabilities_unchanged(problem, s
          "transition": [p["transition"][0][np.ix_(perm, perm)], p["transition"][1]],
          "influence": {(0, 1): p["influence"][(0, 1)][perm]}}
     xz = (xs[0] - sampled.mean_) / sampled.scale_
-    a, b = smooth_proba(p, sampled.layout_, xz), smooth_proba(q, sampled.layout_, xz)
+    a, b = layer_smooth_proba(p, sampled.layout_, xz), layer_smooth_proba(q, sampled.layout_, xz)
     for li in range(2):
         np.testing.assert_allclose(a[li], b[li], atol=1e-12)
     assert not np.allclose(p["bias"][0], q["bias"][0])

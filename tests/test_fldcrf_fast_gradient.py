@@ -13,9 +13,10 @@ enough to force the exact log-space path.
 from __future__ import annotations
 
 import numpy as np
+import oracles
 import pytest
 
-from pystanfldcrf import FLDCRF, inference, multilabel
+from pystanfldcrf import FLDCRF, inference
 from pystanfldcrf.multilabel import MultiLabelFLDCRF, MultiLabelLayout
 from pystanfldcrf.structure import PARAM_GROUPS, Layout
 from pystanfldcrf.toolchain import compile as compile_stan
@@ -161,7 +162,7 @@ def test_multilabel_gradient_equals_finite_differences(multi):
     sig = {g: 1.0 for g in PARAM_GROUPS}
 
     def objective(p):
-        return multilabel.objective(p, layout, xs, ys, sig)
+        return oracles.multilabel_objective(p, layout, xs, ys, sig)
 
     lp, grad = _log_prob(fast, layout, params, data)
     np.testing.assert_allclose(lp, objective(params), rtol=1e-10)

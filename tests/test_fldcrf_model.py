@@ -7,9 +7,10 @@ import subprocess
 import warnings
 
 import numpy as np
+import oracles
 import pytest
 
-from pystanfldcrf import FLDCRF, inference
+from pystanfldcrf import FLDCRF
 from pystanfldcrf.model import ConvergenceWarning
 from pystanfldcrf.structure import PARAM_GROUPS
 
@@ -91,7 +92,7 @@ def test_fitted_objective_is_a_stationary_point(data):
             for sign in (1, -1):
                 p = {k: v.copy() for k, v in packed.items()}
                 p[g][i] += sign * h
-                vals.append(inference.objective(layout.unpack(p), layout, zs, yi, "full", sig))
+                vals.append(oracles.objective(layout.unpack(p), layout, zs, yi, "full", sig))
             grad.append((vals[0] - vals[1]) / (2 * h))
     grad = np.abs(np.array(grad))
     assert grad.max() < 1e-3
@@ -101,7 +102,7 @@ def test_fitted_objective_is_a_stationary_point(data):
     rng = np.random.default_rng(0)
     for _ in range(3):
         p = {k: v + 1e-2 * rng.normal(size=v.shape) for k, v in packed.items()}
-        assert inference.objective(layout.unpack(p), layout, zs, yi, "full", sig) < \
+        assert oracles.objective(layout.unpack(p), layout, zs, yi, "full", sig) < \
             m.objective_
 
 

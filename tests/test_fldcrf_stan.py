@@ -9,6 +9,7 @@ in test_fldcrf_bruteforce.py.)
 from __future__ import annotations
 
 import numpy as np
+import oracles
 import pytest
 
 from pystanfldcrf import FLDCRF, inference
@@ -95,7 +96,7 @@ def test_gradient_equals_finite_differences_of_numpy_objective(stan_model, case)
     _, grad = _log_prob(stan_model, layout, params, data)
     sig = est._sigma2()
     numeric = _numeric_gradient(
-        lambda p: inference.objective(p, layout, xs, ys, partition, sig), layout, params)
+        lambda p: oracles.objective(p, layout, xs, ys, partition, sig), layout, params)
     assert grad.shape == numeric.shape
     np.testing.assert_allclose(grad, numeric, rtol=1e-6, atol=1e-6)
 

@@ -13,7 +13,7 @@ import itertools
 import numpy as np
 import pytest
 
-from pystanfldcrf import multilabel
+from pystanfldcrf import inference, multilabel
 from pystanfldcrf.multilabel import MultiLabelLayout
 
 
@@ -87,7 +87,7 @@ def test_log_likelihood_of_every_label_sequence(case):
     total = 0.0
     for flat in itertools.product(*[range(k) for k in layout.n_labels] * T):
         y = np.array(flat).reshape(T, L)
-        got = multilabel.log_likelihood(params, layout, x, y)
+        got = inference.log_likelihood(params, layout, x, y)
         assert got == pytest.approx(ref.loglik(y), abs=1e-10)
         total += np.exp(got)
     assert total == pytest.approx(1.0, abs=1e-10)       # the multi-label model is normalised
@@ -97,7 +97,7 @@ def test_log_likelihood_of_every_label_sequence(case):
 def test_smoothed_marginals_per_layer(case):
     layout, params, x, _ = _setup(case, seed=2)
     ref = Enumeration(params, layout.n_labels, layout.n_states, layout.layer_inputs, x)
-    got = multilabel.smooth_proba(params, layout, x)
+    got = multilabel.layer_smooth_proba(params, layout, x)
     assert len(got) == layout.n_layers
     for li, k in enumerate(layout.n_labels):
         np.testing.assert_allclose(got[li], ref.smooth(li, k), atol=1e-10)
@@ -107,7 +107,7 @@ def test_smoothed_marginals_per_layer(case):
 def test_filtered_marginals_per_layer(case):
     """Filtering at t = smoothing of the prefix x_1..x_t (enumerated on the prefix)."""
     layout, params, x, _ = _setup(case, seed=3)
-    got = multilabel.filter_proba(params, layout, x)
+    got = multilabel.layer_filter_proba(params, layout, x)
     for t in range(1, len(x) + 1):
         ref = Enumeration(params, layout.n_labels, layout.n_states, layout.layer_inputs,
                           x[:t])
@@ -119,7 +119,7 @@ def test_filtered_marginals_per_layer(case):
 def test_viterbi_path(case):
     layout, params, x, _ = _setup(case, seed=4, scale=2.0)
     ref = Enumeration(params, layout.n_labels, layout.n_states, layout.layer_inputs, x)
-    labels, states = multilabel.viterbi(params, layout, x)
+    labels, states = multilabel.layer_viterbi(params, layout, x)
     np.testing.assert_array_equal(states, ref.viterbi())
     np.testing.assert_array_equal(labels, ref.viterbi() // np.array(layout.n_states))
 
@@ -129,8 +129,8 @@ def test_large_potentials_stay_exact():
     layout, params, x, _ = _setup(case, seed=5, scale=300.0)
     ref = Enumeration(params, layout.n_labels, layout.n_states, layout.layer_inputs, x)
     y = ref.labels[int(np.argsort(ref.score)[-3])]
-    assert np.isfinite(multilabel.log_likelihood(params, layout, x, y))
-    assert multilabel.log_likelihood(params, layout, x, y) == pytest.approx(ref.loglik(y),
+    assert np.isfinite(inference.log_likelihood(params, layout, x, y))
+    assert inference.log_likelihood(params, layout, x, y) == pytest.approx(ref.loglik(y),
                                                                             rel=1e-9)
 
 

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import oracles
 import pytest
 
-from pystanfldcrf import multilabel
 from pystanfldcrf.experiments.multilabel_example import (
     accuracy,
     fit_independent,
@@ -58,11 +58,11 @@ def test_fit_reaches_a_stationary_point(data, coupled):
             for s in (1, -1):
                 p = {k: v.copy() for k, v in packed.items()}
                 p[g][i] += s * 1e-5
-                vals.append(multilabel.objective(m.layout_.unpack(p), m.layout_, xz, ys_idx,
+                vals.append(oracles.multilabel_objective(m.layout_.unpack(p), m.layout_, xz, ys_idx,
                                                  sig))
             grads.append((vals[0] - vals[1]) / 2e-5)
     assert np.max(np.abs(grads)) < 1e-2
-    assert m.objective_ == pytest.approx(multilabel.objective(m.params_, m.layout_, xz,
+    assert m.objective_ == pytest.approx(oracles.multilabel_objective(m.params_, m.layout_, xz,
                                                               ys_idx, sig), rel=1e-8)
 
 
@@ -112,13 +112,13 @@ def test_input_errors(data):
 
 
 def test_fldcrf_and_multilabel_fldcrf_are_siblings(data):
-    """FLDCRF(multilabel=True) no longer swaps classes behind the caller's back: it says
-    which class to use; MultiLabelFLDCRF has its own defaults and the full partition."""
+    """FLDCRF has no multi-label setting; MultiLabelFLDCRF is a sibling class with its own
+    defaults and the full partition."""
     from pystanfldcrf import FLDCRF
     from pystanfldcrf.estimator import FLDCRFEstimator
 
     (xs, ys), _ = data
-    with pytest.raises(TypeError, match="MultiLabelFLDCRF"):
+    with pytest.raises(TypeError, match="multilabel"):
         FLDCRF(n_layers=2, n_states=1, multilabel=True)
     m = MultiLabelFLDCRF(n_layers=2, n_states=1, layer_inputs=[[0], [1]])
     assert isinstance(m, FLDCRFEstimator) and not isinstance(m, FLDCRF)

@@ -8,9 +8,10 @@ against enumeration in test_multilabel_bruteforce.py.)
 from __future__ import annotations
 
 import numpy as np
+import oracles
 import pytest
 
-from pystanfldcrf import inference, multilabel
+from pystanfldcrf import inference
 from pystanfldcrf.multilabel import MultiLabelFLDCRF, MultiLabelLayout
 from pystanfldcrf.structure import PARAM_GROUPS
 
@@ -57,7 +58,7 @@ def test_log_prob_equals_numpy_log_likelihood_plus_prior(stan_model, case):
     sigma2 = {"emission": 2.0, "bias": 0.5, "transition": 3.0, "influence": 1.5}
     layout, params, xs, ys, data, est = _problem(*case, seed=7, sigma2=sigma2)
     lp, _ = _log_prob(stan_model, layout, params, data)
-    expected = (multilabel.total_log_likelihood(params, layout, xs, ys)
+    expected = (oracles.multilabel_total_log_likelihood(params, layout, xs, ys)
                 + inference.log_prior(params, est._sigma2()))
     assert lp == pytest.approx(expected, rel=1e-10, abs=1e-9)
 
@@ -74,7 +75,7 @@ def test_gradient_equals_finite_differences(stan_model):
             for sign in (1, -1):
                 p = {k: v.copy() for k, v in packed.items()}
                 p[g][i] += sign * 1e-5
-                vals.append(multilabel.objective(layout.unpack(p), layout, xs, ys, sig))
+                vals.append(oracles.multilabel_objective(layout.unpack(p), layout, xs, ys, sig))
             numeric.append((vals[0] - vals[1]) / 2e-5)
     np.testing.assert_allclose(grad, np.array(numeric), rtol=1e-6, atol=1e-6)
 
@@ -82,7 +83,7 @@ def test_gradient_equals_finite_differences(stan_model):
 def test_large_potentials(stan_model):
     layout, params, xs, ys, data, est = _problem(*CASES[1], seed=9, scale=300.0)
     lp, grad = _log_prob(stan_model, layout, params, data)
-    expected = (multilabel.total_log_likelihood(params, layout, xs, ys)
+    expected = (oracles.multilabel_total_log_likelihood(params, layout, xs, ys)
                 + inference.log_prior(params, est._sigma2()))
     assert np.isfinite(lp) and np.all(np.isfinite(grad))
     assert lp == pytest.approx(expected, rel=1e-9)
