@@ -670,8 +670,8 @@ CASES: list[Case] = [
 @pytest.fixture(scope="module")
 def fitted_model(tmp_path_factory) -> tuple[FLDCRF, Path]:
     """A small FLDCRF (trained with one length-1 sequence) and its CLI-style model file."""
-    from pystanfldcrf.cli._tables import save_model
-    from pystanfldcrf.tables import Columns
+    from pystanfldcrf.cli._table_commands import save_model
+    from pystanfldcrf.frame_tables import Columns
 
     df = table()
     X = [g[["f_0", "f_1"]].to_numpy() for _, g in df.groupby("seq", sort=False)]

@@ -1,4 +1,4 @@
-"""pystanfldcrf.tables: reading per-frame tables, column selection, validation, conversion.
+"""pystanfldcrf.frame_tables: reading per-frame tables, column selection, validation, conversion.
 
 Also the helpers the other tests/test_cli_*.py files share (synthetic tables, running the
 command line in-process).
@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from pystanfldcrf.cli import main
-from pystanfldcrf.tables import (
+from pystanfldcrf.frame_tables import (
     PARQUET_HINT,
     Columns,
     TableError,

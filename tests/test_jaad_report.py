@@ -7,7 +7,7 @@ import pytest
 
 from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING, ScoredSequences
 from pystanfldcrf.evaluation.results import scored_entry
-from pystanfldcrf.experiments.jaad.report import analysis, tables
+from pystanfldcrf.experiments.jaad.report import analysis, rows
 from pystanfldcrf.experiments.jaad.report.paper import PAPER_NUMBERS
 
 
@@ -69,17 +69,17 @@ def test_goal_status_names_the_windows_below_the_paper():
     perfect = [[CROSSING] * n, [NOT_CROSSING] * n, [CROSSING] * n, [NOT_CROSSING] * n]
     entry, sc = _entry(types, perfect, [30] * 4)
     refs = analysis.reference_entries(sc)
-    lines = tables.goal_status({"FLDCRF-mtn+veh": entry}, refs)
+    lines = rows.goal_status({"FLDCRF-mtn+veh": entry}, refs)
     assert "at or above the paper in every window" in lines[0]
     assert "at or above the paper in every window" in lines[1]
     assert "in every window" in lines[2] and "2-0 s 100.0" in lines[2]
     # always crossing: 50 % in the stand/start windows, at 50 % balanced (not above)
     const, _ = _entry(types, [[CROSSING] * n] * 4, [30] * 4)
-    lines = tables.goal_status({"FLDCRF-mtn+veh": const}, refs)
+    lines = rows.goal_status({"FLDCRF-mtn+veh": const}, refs)
     assert "below the paper in 6 of 6 windows" in lines[0] and "2-0 s 50.0 vs 56.0" in lines[0]
     assert lines[2].startswith("- balanced accuracy above both constant predictors (50 %): "
                                "not in 2-0")
-    assert "has not been run" in tables.goal_status({}, refs)[0]
+    assert "has not been run" in rows.goal_status({}, refs)[0]
 
 
 def test_ego_distribution_counts_only_the_sequence_frames():

@@ -3,7 +3,7 @@
 Each sub-command lives in its own module of this package and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` (called with the
 parsed arguments, returning an exit code). Commands only parse options, call the
-library and print; what several share lives in the private modules :mod:`._tables` (the
+library and print; what several share lives in the private modules :mod:`._table_commands` (the
 table commands fit, predict, evaluate, stan-data: column, feature and model options, the
 model file, error reporting) and :mod:`._experiments` (reproduce, benchmark: data, output,
 seed and executor options, the executor around the run).

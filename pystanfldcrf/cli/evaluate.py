@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from pystanfldcrf.cli._parsers import add_command
-from pystanfldcrf.cli._tables import (
+from pystanfldcrf.cli._table_commands import (
     add_feature_options,
     add_file_arguments,
     add_table_options,
@@ -27,7 +27,7 @@ from pystanfldcrf.cli._tables import (
     reports_errors,
 )
 from pystanfldcrf.cli.predict import sequence_proba
-from pystanfldcrf.tables import SequenceTable, TableError, write_table
+from pystanfldcrf.frame_tables import SequenceTable, TableError, write_table
 
 EPILOG = """examples:
   pystanfldcrf evaluate model.json test.csv -o eval/

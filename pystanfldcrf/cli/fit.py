@@ -8,7 +8,7 @@ import time
 import warnings
 
 from pystanfldcrf.cli._parsers import add_command
-from pystanfldcrf.cli._tables import (
+from pystanfldcrf.cli._table_commands import (
     add_file_arguments,
     add_labelled_table_options,
     add_training_options,
@@ -18,7 +18,7 @@ from pystanfldcrf.cli._tables import (
     save_model,
     training_sequences,
 )
-from pystanfldcrf.tables import check_output_path
+from pystanfldcrf.frame_tables import check_output_path
 
 EPILOG = """examples:
   pystanfldcrf fit tracks.csv --prefix mtn_ --layers 2 --states 3 -o model.json

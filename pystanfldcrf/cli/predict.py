@@ -7,14 +7,14 @@ import argparse
 import numpy as np
 
 from pystanfldcrf.cli._parsers import add_command
-from pystanfldcrf.cli._tables import (
+from pystanfldcrf.cli._table_commands import (
     add_feature_options,
     add_file_arguments,
     add_table_options,
     model_sequences,
     reports_errors,
 )
-from pystanfldcrf.tables import check_output_path, predictions_frame, write_table
+from pystanfldcrf.frame_tables import check_output_path, predictions_frame, write_table
 
 MODES = ("filter", "smooth", "viterbi")
 

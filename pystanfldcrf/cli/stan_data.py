@@ -11,7 +11,7 @@ import argparse
 
 from pystanfldcrf import atomic
 from pystanfldcrf.cli._parsers import add_command
-from pystanfldcrf.cli._tables import (
+from pystanfldcrf.cli._table_commands import (
     add_file_arguments,
     add_labelled_table_options,
     columns_from_args,
@@ -20,7 +20,7 @@ from pystanfldcrf.cli._tables import (
     reports_errors,
     training_sequences,
 )
-from pystanfldcrf.tables import TableError, check_output_path
+from pystanfldcrf.frame_tables import TableError, check_output_path
 
 EPILOG = """examples:
   pystanfldcrf stan-data tracks.csv --prefix mtn_ --layers 2 --states 3 -o data.json

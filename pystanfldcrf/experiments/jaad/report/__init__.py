@@ -5,7 +5,7 @@
 - :mod:`.paper`: the paper's published JAAD figures (``PAPER_NUMBERS``), shown beside ours;
 - :mod:`.analysis`: what the report computes beyond the window tables (accuracy by track
   age, the constant predictors, ego-label and motion-direction shares, compared pairs);
-- :mod:`.tables`: the markdown rows of its tables;
+- :mod:`.rows`: the markdown rows of its tables;
 - :mod:`.replication`: the notice of how this draw compares with other draws of the same
   design (when ``pystanfldcrf.experiments.jaad.studies.replication`` has left ``replication.json``
   beside it);

@@ -43,7 +43,7 @@ from .analysis import (
 )
 from .paper import paper_row
 from .replication import replication_section
-from .tables import (
+from .rows import (
     AGE_HEADER,
     age_rows,
     comparison_rows,

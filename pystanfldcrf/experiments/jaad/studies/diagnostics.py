@@ -117,7 +117,7 @@ from pystanfldcrf.experiments.jaad.features import (
 )
 from pystanfldcrf.experiments.jaad.protocol import JAAD_SEQUENCE_WEIGHTS, JAAD_TRANSITION_SIGMA2
 from pystanfldcrf.experiments.jaad.report import analysis as ja
-from pystanfldcrf.experiments.jaad.report import tables as jt
+from pystanfldcrf.experiments.jaad.report import rows as jt
 from pystanfldcrf.experiments.jaad.rules import TRACK_STARTS
 from pystanfldcrf.features import (
     EGO_COLUMNS,

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pystanfldcrf.tables import (
+from pystanfldcrf.frame_tables import (
     Columns,
     SequenceTable,
     TableError,
@@ -264,7 +264,7 @@ def training_sequences(args: argparse.Namespace, columns: Columns) -> SequenceTa
 def model_sequences(args: argparse.Namespace, **kwargs: Any) -> tuple[Any, SequenceTable]:
     """(model, sequences): the model file ``args.model`` and the sequences of ``args.table``
     with the columns it was trained on (or those of the options); ``kwargs`` as for
-    :func:`pystanfldcrf.tables.to_sequences` (labels, events)."""
+    :func:`pystanfldcrf.frame_tables.to_sequences` (labels, events)."""
     model, meta = load_model(args.model)
     columns = columns_from_args(args, meta.get("columns"))
     data = read_sequences(
