@@ -27,7 +27,7 @@ fills differ only in the gap frames. Frames before the first observation repeat 
 filtered box under every fill (there is nothing earlier to hold, and that box is a later
 frame's: start a track at its first observation to be online, as the JAAD rules and the
 simulator do, ``pystanfldcrf.experiments.jaad.rules.TRACK_START``,
-``pystanfldcrf.experiments.ntu_sim.scenes.TRACK_START``); frames after the last
+``pystanfldcrf.experiments.ntu_sim.scenes.SEQUENCE_START``); frames after the last
 observation repeat the last filtered box ("interpolate") or are filled like a gap.
 """
 

@@ -490,9 +490,8 @@ def _observe(cam: SceneCamera, cfg: SimulationConfig, rng: np.random.Generator,
                 observed[k] = False
     # Random misses start after frame 0 (a scene starts while the detector has the
     # pedestrian), but an occlusion of frame 0 is kept: the features then start the track
-    # at the first detection (``pystanfldcrf.experiments.ntu_sim.scenes.TRACK_START``). (Frame 0 was
-    # marked detected even when occluded before; its box is drawn either way, so every
-    # scene keeps its random stream and only that flag and box differ.)
+    # at the first detection (``experiments.ntu_sim.scenes.SEQUENCE_START``). Frame 0's
+    # box is drawn either way, so the random stream does not depend on its occlusion.
     ped_boxes = np.full((n, 4), np.nan)
     for k in np.flatnonzero(observed | (np.arange(n) == 0)):
         box = _noisy_box(rng, ped_true[k], cfg.box_noise, width, height)

@@ -22,7 +22,7 @@ a few diagnostics kept beside the table (:class:`SceneRecord`).
 
 Online (:class:`FeatureConstruction`, the defaults): every feature of frame t reads frames
 up to t only. A scene's *sequence* starts at camera A's first detection of the pedestrian
-(:data:`TRACK_START`): an online system cannot track a pedestrian it has not detected, so
+(:data:`SEQUENCE_START`): an online system cannot track a pedestrian it has not detected, so
 the frames before belong to no sequence (they are neither trained on nor scored), and the
 track's Kalman filter, its first motion window and the vehicle context all start there.
 (With the default cameras every scene starts with a detection - the simulator starts
@@ -68,24 +68,24 @@ PEDESTRIAN_CAMERA = 0
 #: the vehicles only from its own first detection), or "scene", the scene's frame 0 (the
 #: simulator reports before: frames before the first detection then repeat the first
 #: detected box, a later frame's)
-TRACK_START = "detection"
-TRACK_STARTS = ("detection", "scene")
+SEQUENCE_START = "detection"
+SEQUENCE_STARTS = ("detection", "scene")
 
 
 @dataclass(frozen=True)
 class FeatureConstruction:
     """How a scene's observations become its sequence's features (the defaults read no
     later frame; see the module docstring): ``gap_fill`` of the pedestrian's missed boxes
-    (``smooth_track``'s), ``track_start`` (:data:`TRACK_STARTS`) and ``first_flow``, frame
+    (``smooth_track``'s), ``track_start`` (:data:`SEQUENCE_STARTS`) and ``first_flow``, frame
     0's vehicle speed proxy (:data:`pystanfldcrf.experiments.ntu_sim.context.FIRST_FLOWS`)."""
 
     gap_fill: str = GAP_FILL
-    track_start: str = TRACK_START
+    track_start: str = SEQUENCE_START
     first_flow: str = FIRST_FLOW
 
     def __post_init__(self) -> None:
         for name, value, allowed in (("gap_fill", self.gap_fill, GAP_FILLS),
-                                     ("track_start", self.track_start, TRACK_STARTS),
+                                     ("track_start", self.track_start, SEQUENCE_STARTS),
                                      ("first_flow", self.first_flow, FIRST_FLOWS)):
             if value not in allowed:
                 raise ValueError(f"FeatureConstruction.{name} must be one of {allowed}, "
@@ -112,11 +112,11 @@ OFFLINE_CONSTRUCTION = FeatureConstruction(gap_fill="interpolate", track_start="
 
 def sequence_start(scene: Scene, track_start: str | None = None) -> int:
     """The scene frame the sequence of ``scene`` starts at (``track_start``: default
-    :data:`TRACK_START`); ValueError when camera A never detects the pedestrian or only at
+    :data:`SEQUENCE_START`); ValueError when camera A never detects the pedestrian or only at
     or after the event (no frame of the sequence would precede it)."""
-    track_start = TRACK_START if track_start is None else track_start
-    if track_start not in TRACK_STARTS:
-        raise ValueError(f"track_start must be one of {TRACK_STARTS}, got {track_start!r}")
+    track_start = SEQUENCE_START if track_start is None else track_start
+    if track_start not in SEQUENCE_STARTS:
+        raise ValueError(f"track_start must be one of {SEQUENCE_STARTS}, got {track_start!r}")
     observed = np.asarray(scene.views[PEDESTRIAN_CAMERA].ped_observed, bool)
     who = f"scene {scene.kind}/{scene.seed}"
     if not observed.any():
@@ -316,7 +316,7 @@ def simulate_records(todo: list[tuple[str, int]], sim: SimulationConfig | None =
     return records
 
 
-__all__ = ["OFFLINE_CONSTRUCTION", "PEDESTRIAN_CAMERA", "TRACK_START", "TRACK_STARTS",
+__all__ = ["OFFLINE_CONSTRUCTION", "PEDESTRIAN_CAMERA", "SEQUENCE_START", "SEQUENCE_STARTS",
            "FeatureConstruction", "SceneRecord", "camera_columns", "cut_scene",
            "scene_features", "scene_record", "scene_seeds", "sequence_start", "simulate_one",
            "simulate_records"]
