@@ -19,6 +19,7 @@ model is built, trained, loaded or run.
 from __future__ import annotations
 
 import contextlib
+import inspect
 import json
 import logging
 import os
@@ -116,16 +117,10 @@ class LSTMClassifier:
         n_threads: int = 1,
         keep_checkpoints: bool = True,
     ) -> None:
-        self.hidden_size = hidden_size
-        self.epochs = epochs
-        self.eval_every = eval_every
-        self.lr = lr
-        self.betas = betas
-        self.eps = eps
-        self.standardize = standardize
-        self.random_state = random_state
-        self.n_threads = n_threads
-        self.keep_checkpoints = keep_checkpoints
+        given = locals()        # every argument is stored as given (scikit-learn convention)
+        for name in inspect.signature(LSTMClassifier.__init__).parameters:
+            if name != "self":
+                setattr(self, name, given[name])
 
     # ------------------------------------------------------------------ settings
 
@@ -316,13 +311,8 @@ class LSTMClassifier:
                 out.append(torch.softmax(logits, dim=-1).double().numpy())
         return restore_container(out, inp.kind)
 
-    def predict(
-        self,
-        X: Any,
-        mode: str = "filter",
-        lengths: Sequence[int] | None = None,
-        checkpoint: int | None = None,
-    ) -> Any:
+    def predict(self, X: Any, mode: str = "filter", lengths: Sequence[int] | None = None,
+                checkpoint: int | None = None) -> Any:
         """Most probable label per frame (``classes_`` values), same container as ``X``."""
         proba = self.predict_proba(X, mode=mode, lengths=lengths, checkpoint=checkpoint)
         if isinstance(proba, list):

@@ -148,6 +148,12 @@ class CameraView:
         return boxes[~np.isnan(boxes[:, 0])]
 
 
+def _first_view(name: str) -> property:
+    """A read-only attribute of a :class:`Scene`: that of its first camera's view."""
+    return property(lambda self: getattr(self.views[0], name),
+                    doc=f"``views[0].{name}`` (the first camera's).")
+
+
 @dataclass
 class Scene:
     """A simulated sequence and what each camera observes of it.
@@ -168,33 +174,13 @@ class Scene:
     def view(self) -> CameraView:
         return self.views[0]
 
-    @property
-    def camera(self) -> SceneCamera:
-        return self.view.camera
-
-    @property
-    def ped_boxes(self) -> np.ndarray:
-        return self.view.ped_boxes
-
-    @property
-    def ped_observed(self) -> np.ndarray:
-        return self.view.ped_observed
-
-    @property
-    def vehicle_boxes(self) -> np.ndarray:
-        return self.view.vehicle_boxes
-
-    @property
-    def road_mask(self) -> np.ndarray:
-        return self.view.road_mask
-
-    @property
-    def depth_lines(self) -> dict[float, tuple[float, float]]:
-        return self.view.depth_lines
-
-    @property
-    def frames(self) -> np.ndarray | None:
-        return self.view.frames
+    camera = _first_view("camera")
+    ped_boxes = _first_view("ped_boxes")
+    ped_observed = _first_view("ped_observed")
+    vehicle_boxes = _first_view("vehicle_boxes")
+    road_mask = _first_view("road_mask")
+    depth_lines = _first_view("depth_lines")
+    frames = _first_view("frames")
 
     @property
     def n_frames(self) -> int:

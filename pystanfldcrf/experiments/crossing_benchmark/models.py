@@ -48,8 +48,10 @@ class FLDCRFSamples:
         self.algorithm = algorithm
 
     def settings(self, quick: bool) -> list[dict]:
-        grid = FLDCRF_QUICK_GRID if quick else FLDCRF_GRID
-        return [{"n_layers": a, "n_states": b} for a, b in grid]
+        """The FLDCRF grid of the nested CV (:class:`FLDCRFFamily`'s, or its quick one)."""
+        from pystanfldcrf.evaluation.families import FLDCRFFamily
+
+        return FLDCRFFamily().settings(quick)
 
     def prepare(self) -> None:
         from pystanfldcrf.evaluation.families import FLDCRFFamily
