@@ -193,6 +193,46 @@ def track_features(
     ("clip" the pedestrian's to the range with a warning, "nan" - then ego_dep and the NTU
     columns of those frames are NaN - or "raise"; with "clip" or "nan" vehicles outside
     the range are left out of the NTU context).
+
+    Parameters
+    ----------
+    boxes : array-like of shape (T, 4)
+        Pixel boxes [x1, y1, x2, y2] of the track, NaN where not observed.
+    observed : array-like of bool of shape (T,), optional
+        Frames with a box (default: the rows without NaN).
+    camera, image_size, hfov_deg
+        The camera of the motion features and the box-height depths (see "mtn" above).
+    road_masks
+        The spatial context's road masks ("spa").
+    vehicles, vehicle_flows, frames, depth_lines, person_height, vehicle_height
+        The NTU-style vehicle context ("veh").
+    ped_depths, ego_labels, ego_encoding
+        The JAAD-style vehicle context ("veh").
+    traffic
+        The traffic-sign context ("sta").
+    frame_ids : array-like of shape (T,), optional
+        The ``frame`` column (default 0..T-1).
+    tau, method, orientation
+        Window and construction of the motion features
+        (:func:`~pystanfldcrf.features.motion_features`).
+    smooth, gap_fill
+        Kalman smoothing and how unobserved frames are filled ("predict", "hold",
+        "interpolate").
+    depth_on_error : {"clip", "nan", "raise"}
+        What a depth outside the calibrated range of ``depth_lines`` does.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per frame: ``frame``, ``observed``, the box and every feature column
+        whose inputs were given.
+
+    Raises
+    ------
+    ValueError
+        On a bad input, naming it (shapes, per-frame lengths, an unknown ``method``,
+        ``gap_fill`` or ``ego_encoding``, ``gap_fill="predict"`` without smoothing, a
+        depth outside the range with ``depth_on_error="raise"``).
     """
     n = np.shape(boxes)[0] if np.ndim(boxes) == 2 else 0
     observed = as_observed(observed, n)

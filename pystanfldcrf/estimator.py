@@ -410,6 +410,21 @@ class FLDCRFEstimator:
 
         A fitted model uses its training classes and standardisation; an unfitted one
         derives them from (X, y) (and ``sample_weight``) exactly as :meth:`fit` does.
+
+        Parameters
+        ----------
+        X, y, lengths, sample_weight
+            As for :meth:`fit`.
+
+        Returns
+        -------
+        dict
+            The Stan data (sizes, standardised inputs, labels, weights, prior variances).
+
+        Raises
+        ------
+        ValueError
+            On a bad setting (:class:`SettingError`) or bad input (naming the field).
         """
         self.check_settings()
         if hasattr(self, "params_"):
@@ -436,11 +451,37 @@ class FLDCRFEstimator:
         """Maximise sum_n w_n log P(y_n | x_n) - prior with Stan's optimizer (best of
         ``n_restarts`` random starts).
 
-        ``sample_weight``: one weight w_n >= 0 per sequence (default all 1; a weight of 2
-        is the same as the sequence given twice, standardisation included).
-        ``method="sample"`` runs NUTS on the same program instead
-        (:func:`pystanfldcrf.bayes.fit_posterior`: chains, iter_warmup, iter_sampling,
-        seed, ... as ``sample_options``); predictions are then posterior means.
+        Parameters
+        ----------
+        X : list of (T_i, D) arrays, or one (sum T_i, D) array with ``lengths``, or one
+            (n, T, D) array
+            The training sequences (see :mod:`pystanfldcrf.sequences`).
+        y : labels in the container of ``X``
+            One label per frame (FLDCRF), or one column per layer (MultiLabelFLDCRF).
+        lengths : sequence of int, optional
+            Sequence lengths when ``X`` is one concatenated array.
+        method : {"optimize", "sample"}
+            ``"sample"`` runs NUTS on the same program instead
+            (:func:`pystanfldcrf.bayes.fit_posterior`: chains, iter_warmup, iter_sampling,
+            seed, ... as ``sample_options``); predictions are then posterior means.
+        sample_weight : array-like of shape (n_sequences,), optional
+            One weight w_n >= 0 per sequence (default all 1; a weight of 2 is the same as
+            the sequence given twice, standardisation included).
+        **sample_options
+            Options of ``method="sample"``.
+
+        Returns
+        -------
+        self
+            The fitted estimator (``params_``, ``classes_``, ``objective_``, ...).
+
+        Raises
+        ------
+        ValueError
+            On a bad setting (:class:`SettingError`), bad input (naming the field) or an
+            unknown ``method``.
+        RuntimeError
+            From cmdstanpy, when Stan's optimizer or sampler fails.
         """
         if method not in METHODS:
             raise ValueError(f"method must be 'optimize' or 'sample', got {method!r}")
@@ -533,9 +574,29 @@ class FLDCRFEstimator:
                       interval: float | None = None) -> Any:
         """Label probabilities per frame, per sequence in X's container.
 
-        ``mode="filter"``: P(y_t | x_1..x_t) (online); ``"smooth"``: P(y_t | x_1..x_T).
-        After ``fit(..., method="sample")``: posterior means; ``interval=0.9`` returns
-        (mean, lower, upper) equal-tailed credible bounds per frame.
+        Parameters
+        ----------
+        X, lengths
+            As for :meth:`fit`.
+        mode : {"filter", "smooth"}
+            ``"filter"``: P(y_t | x_1..x_t) (online); ``"smooth"``: P(y_t | x_1..x_T).
+        interval : float, optional
+            After ``fit(..., method="sample")``: the mass of equal-tailed credible bounds
+            (e.g. 0.9) to return with the posterior means.
+
+        Returns
+        -------
+        probabilities
+            Per sequence (T_i, K) (FLDCRF) or a list of L arrays (T_i, K_l)
+            (MultiLabelFLDCRF), in the container of ``X``; with ``interval`` a tuple
+            (mean, lower, upper).
+
+        Raises
+        ------
+        RuntimeError
+            When the model is not fitted.
+        ValueError
+            On bad input (wrong number of features, non-finite values) or ``mode``.
         """
         xs, kind = self._transform(X, lengths)
         out = self._proba(xs, mode, interval)
@@ -544,19 +605,69 @@ class FLDCRFEstimator:
         return tuple(self._restore_proba(part, kind) for part in out)
 
     def predict(self, X: Any, lengths: Any = None, mode: str = "filter") -> Any:
-        """Most probable label per frame (argmax of :meth:`predict_proba`)."""
+        """Most probable label per frame (argmax of :meth:`predict_proba`).
+
+        Parameters
+        ----------
+        X, lengths, mode
+            As for :meth:`predict_proba`.
+
+        Returns
+        -------
+        labels
+            ``classes_`` values per frame, in the container of ``X``.
+
+        Raises
+        ------
+        RuntimeError
+            When the model is not fitted.
+        """
         xs, kind = self._transform(X, lengths)
         return restore_container([self._labels_of(p) for p in self._proba(xs, mode, None)],
                                  kind)
 
     def decode(self, X: Any, lengths: Any = None) -> Any:
         """Labels of the most probable hidden path (Viterbi at ``params_``; on a sampled
-        model ``params_`` is the highest-density draw)."""
+        model ``params_`` is the highest-density draw).
+
+        Parameters
+        ----------
+        X, lengths
+            As for :meth:`fit`.
+
+        Returns
+        -------
+        labels
+            ``classes_`` values per frame, in the container of ``X``.
+
+        Raises
+        ------
+        RuntimeError
+            When the model is not fitted.
+        """
         xs, kind = self._transform(X, lengths)
         return restore_container([self._decode_one(x) for x in xs], kind)
 
     def score(self, X: Any, y: Any, lengths: Any = None, sample_weight: Any = None) -> float:
-        """sum_n w_n log P(y_n | x_n) in nats (no prior; w_n = 1 by default)."""
+        """sum_n w_n log P(y_n | x_n) in nats (no prior).
+
+        Parameters
+        ----------
+        X, y, lengths, sample_weight
+            As for :meth:`fit` (w_n = 1 by default).
+
+        Returns
+        -------
+        float
+            The weighted conditional log-likelihood.
+
+        Raises
+        ------
+        RuntimeError
+            When the model is not fitted.
+        ValueError
+            On labels not seen in training or bad weights.
+        """
         xs, _ = self._transform(X, lengths)
         per_seq = self._log_likelihoods(xs, self._label_indices(y, [len(x) for x in xs]))
         if sample_weight is None:
@@ -575,9 +686,25 @@ class FLDCRFEstimator:
              metadata: dict[str, Any] | None = None) -> None:
         """Write the fitted model to a versioned JSON file (atomically).
 
-        ``metadata`` (JSON-able, e.g. the column names of a table) is stored beside the
-        model and comes back as ``metadata_`` from :meth:`load`. A model fitted with
-        ``method="sample"`` is saved at its highest-density draw only (with a warning).
+        A model fitted with ``method="sample"`` is saved at its highest-density draw only
+        (with a warning).
+
+        Parameters
+        ----------
+        path : str or path-like
+            The file to write.
+        metadata : dict, optional
+            JSON-able data stored beside the model (e.g. the column names of a table); it
+            comes back as ``metadata_`` from :meth:`load`.
+
+        Raises
+        ------
+        RuntimeError
+            When the model is not fitted.
+        ValueError
+            When ``metadata`` is not a dict.
+        TypeError
+            When a setting cannot be stored as JSON.
         """
         self._check_fitted()
         if getattr(self, "posterior_", None) is not None:
@@ -632,7 +759,25 @@ class FLDCRFEstimator:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Any:
-        """Read a model written by :meth:`save` (``fit_`` is None after loading)."""
+        """Read a model written by :meth:`save` (``fit_`` is None after loading).
+
+        Parameters
+        ----------
+        path : str or path-like
+            A file written by :meth:`save`.
+
+        Returns
+        -------
+        estimator
+            The fitted model, with ``metadata_``.
+
+        Raises
+        ------
+        ValueError
+            When the file is not such a model file or is damaged (naming the field).
+        OSError
+            When it cannot be read.
+        """
         doc = cls._read_model_file(path)
         field = "?"
         try:

@@ -39,43 +39,70 @@ class FLDCRF(FLDCRFEstimator):
 
     Parameters
     ----------
-    n_layers : number of hidden layers L (>= 1).
-    n_states : hidden states per label, one int for every layer or a list (one per layer).
+    n_layers : int, default 2
+        Number of hidden layers L (>= 1).
+    n_states : int or list of int, default 3
+        Hidden states per label, one int for every layer or a list (one per layer).
         ``n_layers=1, n_states=1`` is a linear-chain CRF, ``n_layers=1, n_states>1`` an
         LDCRF.
-    partition : ``"full"`` (the paper's Z over every joint state; deficient, label
-        probabilities are normalised over labels) or ``"consistent"`` (Z over the
-        label-consistent joint states only).
-    sigma2 : prior variance of the Gaussian prior, one float or a dict per parameter group
+    partition : {"full", "consistent"}, default "full"
+        ``"full"``: the paper's Z over every joint state (deficient; label probabilities
+        are normalised over labels); ``"consistent"``: Z over the label-consistent joint
+        states only.
+    sigma2 : float or dict, default 1.0
+        Prior variance of the Gaussian prior, one float or a dict per parameter group
         (``"emission"``, ``"bias"``, ``"transition"``, ``"influence"``; missing groups 1.0).
-    standardize : z-score inputs with training means/standard deviations (stored in the
-        model; ``params_`` then refer to standardised inputs).
-    algorithm : ``"bfgs"`` (the paper's) or ``"lbfgs"`` (Stan's optimizers).
-    n_restarts : random starts; the one with the best objective is kept.
-    random_state : seed of the random starts and of Stan.
-    layer_inputs : optional list (one per layer) of feature column indices seen by that
-        layer (the paper's interaction variant); default all columns for every layer.
-    init_scale : standard deviation of the random starting parameters (all-zero starts
-        leave the hidden states of a label symmetric).
-    max_iter : optimizer iteration limit.
-    tol_rel_grad, tol_rel_obj : Stan's relative convergence tolerances (None = Stan's
-        defaults, 1e7 and 1e4, in units of machine epsilon).
-    grainsize : reduce_sum grain in sequences (None: all sequences in one task; the
-        default build runs reduce_sum serially, see reports/performance.md).
+    standardize : bool, default True
+        z-score inputs with training means/standard deviations (stored in the model;
+        ``params_`` then refer to standardised inputs).
+    algorithm : {"bfgs", "lbfgs"}, default "bfgs"
+        Stan's optimizer (BFGS is the paper's).
+    n_restarts : int, default 1
+        Random starts; the one with the best objective is kept.
+    random_state : int or None, default 0
+        Seed of the random starts and of Stan.
+    layer_inputs : list of list of int, optional
+        Per layer the feature column indices it sees (the paper's interaction variant);
+        default all columns for every layer.
+    init_scale : float, default 0.1
+        Standard deviation of the random starting parameters (all-zero starts leave the
+        hidden states of a label symmetric).
+    max_iter : int, default 2000
+        Optimizer iteration limit.
+    tol_rel_grad, tol_rel_obj : float, optional
+        Stan's relative convergence tolerances (None: Stan's defaults, 1e7 and 1e4, in
+        units of machine epsilon).
+    grainsize : int, optional
+        reduce_sum grain in sequences (None: all sequences in one task; the default build
+        runs reduce_sum serially, see reports/performance.md).
 
-    Attributes (after fit)
-    ----------------------
-    classes_ : sorted labels; state s of layer l has label ``classes_[s // N_l]``.
-    params_ : {"emission": [W_l], "bias": [b_l], "transition": [A_l],
-        "influence": {(l, m): B_lm}} (see :mod:`pystanfldcrf.structure`).
-    mean_, scale_ : input standardisation (zeros/ones with ``standardize=False``).
-    fit_ : the cmdstanpy ``CmdStanMLE`` of the best start (None after :meth:`load`).
-    objective_ : its objective (Stan's lp__: log-likelihood minus the prior penalty).
-    converged_, termination_, n_iter_ : whether Stan's convergence test passed, its
-        termination message and the iteration count (a :class:`ConvergenceWarning` is
-        issued when the kept start did not converge).
-    restarts_ : one record per start (objective, convergence, seed, initial values).
-    layout_ : the :class:`~pystanfldcrf.structure.Layout` (sizes, input columns).
+    Attributes
+    ----------
+    classes_ : ndarray
+        Sorted labels; state s of layer l has label ``classes_[s // N_l]``.
+    params_ : dict
+        ``{"emission": [W_l], "bias": [b_l], "transition": [A_l], "influence": {(l, m):
+        B_lm}}`` (see :mod:`pystanfldcrf.structure`).
+    mean_, scale_ : ndarray
+        Input standardisation (zeros/ones with ``standardize=False``).
+    fit_ : cmdstanpy.CmdStanMLE or None
+        The fit of the best start (None after :meth:`load`).
+    objective_ : float
+        Its objective (Stan's lp__: log-likelihood minus the prior penalty).
+    converged_, termination_, n_iter_ : bool, str, int
+        Whether Stan's convergence test passed, its termination message and the iteration
+        count (a :class:`ConvergenceWarning` is issued when the kept start did not
+        converge).
+    restarts_ : list of dict
+        One record per start (objective, convergence, seed, initial values).
+    layout_ : Layout
+        The :class:`~pystanfldcrf.structure.Layout` (sizes, input columns).
+
+    Raises
+    ------
+    SettingError
+        (A ValueError naming the setting) from :meth:`fit`, :meth:`stan_data` and
+        :meth:`check_settings` when a setting is out of range.
 
     One label per layer is :class:`pystanfldcrf.MultiLabelFLDCRF`, a sibling class with
     the same settings and methods.

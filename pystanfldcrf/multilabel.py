@@ -197,20 +197,43 @@ class MultiLabelStreamingFilter:
 # ===================================================================== estimator
 class MultiLabelFLDCRF(FLDCRFEstimator):
     """Multi-label FLDCRF: one label alphabet per layer, layers coupled by influence
-    potentials. A sibling of :class:`pystanfldcrf.FLDCRF` with the same settings,
-    methods and conventions, except: ``n_states`` defaults to 2; ``partition`` must be
-    ``"full"`` (the multi-label Z is over all joint states, which are exactly all label
-    tuples); ``grainsize`` is not used. Other settings are keyword arguments as for
-    :class:`pystanfldcrf.FLDCRF`.
+    potentials.
 
-    ``fit(X, Y, method="optimize")`` finds the penalised MAP with Stan's BFGS;
-    ``method="sample"`` runs NUTS (see :mod:`pystanfldcrf.bayes`), after which
+    A sibling of :class:`pystanfldcrf.FLDCRF` with the same settings, methods and
+    conventions. ``fit(X, Y, method="optimize")`` finds the penalised MAP with Stan's
+    BFGS; ``method="sample"`` runs NUTS (see :mod:`pystanfldcrf.bayes`), after which
     ``predict_proba`` returns posterior means (and credible intervals on request).
-    Fitted attributes: ``classes_`` (a list, one array of classes per layer),
-    ``layout_`` (:class:`MultiLabelLayout`), ``params_``, ``mean_``/``scale_``,
-    ``fit_``, ``objective_``, ``converged_``, ``restarts_``; after sampling also
-    ``idata_``, ``diagnostics_`` and ``posterior_``. :meth:`online_filter` streams
-    per-layer probabilities; :meth:`save`/:meth:`load` use versioned JSON files.
+    :meth:`online_filter` streams per-layer probabilities; :meth:`save`/:meth:`load` use
+    versioned JSON files.
+
+    Parameters
+    ----------
+    n_layers : int, default 2
+        Number of layers L, one label column of ``Y`` each.
+    n_states : int or list of int, default 2
+        Hidden states per label, one int for every layer or a list (one per layer).
+    **settings
+        The other settings of :class:`pystanfldcrf.FLDCRF` (sigma2, standardize,
+        algorithm, n_restarts, random_state, layer_inputs, init_scale, max_iter,
+        tol_rel_grad, tol_rel_obj); ``partition`` must be ``"full"`` (the multi-label Z
+        is over all joint states, which are exactly all label tuples); ``grainsize`` is
+        not used.
+
+    Attributes
+    ----------
+    classes_ : list of ndarray
+        One array of classes per layer.
+    layout_ : MultiLabelLayout
+        Sizes and input columns.
+    params_, mean_, scale_, fit_, objective_, converged_, restarts_
+        As for :class:`pystanfldcrf.FLDCRF`; after sampling also ``idata_``,
+        ``diagnostics_`` and ``posterior_``.
+
+    Raises
+    ------
+    SettingError
+        (A ValueError naming the setting) from :meth:`fit` when a setting is out of
+        range, e.g. a partition other than ``"full"``.
     """
 
     _program = "fldcrf_multilabel"

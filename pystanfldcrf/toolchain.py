@@ -653,9 +653,36 @@ def compile(stan_file: str | os.PathLike[str], *, force: bool = False,  # noqa: 
     Uses cmdstanpy's own compilation, on a copy in the cache folder, when a real CmdStan
     is installed (:func:`build_cmdstan`); otherwise builds (or reuses from the cache) an
     executable with the httpstan wheel (:func:`build`). Either way the executable lives in
-    :func:`cache_dir`, and ``threads=True`` (STAN_THREADS: parallel ``reduce_sum``) and
-    default builds have different executables. ``user_header``: see :func:`build`
-    (cmdstanpy's ``user_header`` with a real CmdStan).
+    :func:`cache_dir`.
+
+    Parameters
+    ----------
+    stan_file : str or path-like
+        The Stan program.
+    force : bool, default False
+        Rebuild even when the cache holds an executable for the same inputs.
+    include_paths : list of str or path-like, optional
+        Folders searched by the program's ``#include`` lines.
+    threads : bool, default False
+        Build with STAN_THREADS (parallel ``reduce_sum``); threaded and default builds
+        have different executables.
+    user_header : str or path-like, optional
+        A C++ header defining the program's undefined functions (see :func:`build`;
+        cmdstanpy's ``user_header`` with a real CmdStan).
+
+    Returns
+    -------
+    cmdstanpy.CmdStanModel
+        The model, its ``exe_file`` in the cache.
+
+    Raises
+    ------
+    FileNotFoundError
+        When the Stan file (or the user header) does not exist.
+    StanCompileError
+        When stanc or the C++ compiler fails (with their messages).
+    RuntimeError
+        When httpstan (the offline toolchain) is not installed.
     """
     if _real_cmdstan() is not None:
         result = build_cmdstan(stan_file, force=force, include_paths=include_paths,

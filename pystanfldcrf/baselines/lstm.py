@@ -80,28 +80,46 @@ class LSTMClassifier:
 
     Parameters
     ----------
-    hidden_size:
+    hidden_size : int, default 20
         LSTM hidden units (the paper's grid: 2, 5, 10, 20, 50, 150, 300, 500).
-    epochs:
+    epochs : int, default 1000
         Passes over the training sequences (the paper: 1000).
-    eval_every:
+    eval_every : int, default 100
         A checkpoint of the weights is kept every ``eval_every`` epochs and after the
         last epoch (the paper evaluates every 100 epochs).
-    lr, betas, eps:
+    lr, betas, eps : float, (float, float), float
         Adam's settings; the defaults are Adam's defaults.
-    standardize:
+    standardize : bool, default True
         z-score the inputs with the training mean and standard deviation.
-    random_state:
+    random_state : int or None, default 0
         Seed for the initial weights and the order of sequences in each epoch.
-    n_threads:
+    n_threads : int, default 1
         PyTorch intra-op threads used while training and predicting.
-    keep_checkpoints:
+    keep_checkpoints : bool, default True
         Keep the weights of every checkpoint (``checkpoints_``); if False only the
         final weights are kept.
 
-    Fitted attributes: ``classes_``, ``n_features_in_``, ``mean_``, ``scale_``,
-    ``checkpoint_epochs_``, ``epoch_`` (epoch of the weights in use), ``loss_curve_``
-    (mean per-frame training cross-entropy per epoch), ``train_seconds_``.
+    Attributes
+    ----------
+    classes_ : ndarray
+        Sorted labels.
+    n_features_in_ : int
+        Features per frame.
+    mean_, scale_ : ndarray
+        Input standardisation.
+    checkpoint_epochs_ : list of int
+        Epochs of the kept checkpoints; ``epoch_`` is that of the weights in use.
+    loss_curve_ : list of float
+        Mean per-frame training cross-entropy per epoch.
+    train_seconds_ : float
+        Training wall time.
+
+    Raises
+    ------
+    ValueError
+        From :meth:`fit` when a setting is out of range or the input is bad.
+    ImportError
+        When PyTorch is not installed (the ``lstm`` extra).
     """
 
     def __init__(
@@ -189,11 +207,32 @@ class LSTMClassifier:
             sample_weight: Any = None) -> LSTMClassifier:
         """Train on sequences ``X`` with per-frame labels ``y``.
 
-        ``X``: list of (T_i, D) arrays, or one (sum T_i, D) array with ``lengths``, or one
-        (n, T, D) array; ``y`` in the matching container (see :mod:`pystanfldcrf.sequences`).
-        ``sample_weight``: one weight w_n >= 0 per sequence (default all 1), as in
-        :meth:`pystanfldcrf.FLDCRF.fit`: sequence n's loss is multiplied by
-        w_n / mean(w) (class weights of imbalanced data; all-equal weights change nothing).
+        Parameters
+        ----------
+        X : list of (T_i, D) arrays, or one (sum T_i, D) array with ``lengths``, or one
+            (n, T, D) array
+            The training sequences (see :mod:`pystanfldcrf.sequences`).
+        y : labels in the container of ``X``
+            One label per frame.
+        lengths : sequence of int, optional
+            Sequence lengths when ``X`` is one concatenated array.
+        sample_weight : array-like of shape (n_sequences,), optional
+            One weight w_n >= 0 per sequence (default all 1), as in
+            :meth:`pystanfldcrf.FLDCRF.fit`: sequence n's loss is multiplied by
+            w_n / mean(w) (class weights of imbalanced data; all-equal weights change
+            nothing).
+
+        Returns
+        -------
+        self
+            The fitted classifier.
+
+        Raises
+        ------
+        ValueError
+            On a bad setting, bad input or fewer than two classes.
+        ImportError
+            When PyTorch is not installed.
         """
         self._check_settings()
         inp = as_sequences(X, lengths)
@@ -290,11 +329,30 @@ class LSTMClassifier:
         lengths: Sequence[int] | None = None,
         checkpoint: int | None = None,
     ) -> Any:
-        """Per-frame label probabilities, (T_i, K) per sequence, same container as ``X``.
+        """Per-frame label probabilities.
 
-        Only ``mode="filter"`` exists: the LSTM is unidirectional, so the probability at
-        frame t uses frames up to t only. ``checkpoint`` selects the weights saved at
-        that epoch (default: the weights in use, see :meth:`use_checkpoint`).
+        Parameters
+        ----------
+        X, lengths
+            As for :meth:`fit`.
+        mode : {"filter"}
+            Only ``"filter"`` exists: the LSTM is unidirectional, so the probability at
+            frame t uses frames up to t only.
+        checkpoint : int, optional
+            Use the weights saved at that epoch (default: the weights in use, see
+            :meth:`use_checkpoint`).
+
+        Returns
+        -------
+        probabilities
+            (T_i, K) per sequence, in the container of ``X``.
+
+        Raises
+        ------
+        ValueError
+            For another ``mode``, an unknown checkpoint or bad input.
+        RuntimeError
+            When the classifier is not fitted.
         """
         if mode != "filter":
             raise ValueError(

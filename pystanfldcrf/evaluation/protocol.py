@@ -211,20 +211,55 @@ def run_nested_cv(family: ModelFamily, data: CVData, *, n_outer: int = 5, n_inne
                   score_window: tuple[float, float] | None = None) -> NestedCVResult:
     """Run the nested CV of ``family`` on ``data`` (see the module docstring).
 
-    jobs: worker processes for independent fits (1 = run in this process).
-    progress: optional factory ``progress(total) -> tqdm-like`` with ``update(n)`` and
-        ``close()``; the CLI passes tqdm.
-    plan: optional precomputed :func:`.folds.nested_folds` (default: from groups / types).
-    selection: the inner-validation score that picks the setting, "mt" (the paper's, the
-        default) or "balanced" (:func:`.metrics.balanced_window_score`).
-    score_window: (start, end) seconds before the event over which the selection score
-        (and the reported inner mt) is computed; default :data:`.metrics.MT_WINDOW` (the
-        paper's JAAD window, 1.33 .. -1 s; its NTU protocol uses (2.0, -0.5)).
-    executor: where the fits run (:mod:`.executors`, e.g. a Dask cluster); default
-        :func:`.executors.make_executor` of ``jobs``. A given executor is not closed.
-        The results do not depend on it (every fit has its own seed).
-    Raises RuntimeError when a refit fails; a failing inner fit only disqualifies its
-    setting (logged as a warning).
+    Parameters
+    ----------
+    family : ModelFamily
+        The model family (settings grid, fit and predict), e.g.
+        :func:`.families.get_family` ``("fldcrf")``.
+    data : CVData
+        Sequences, labels, types, event frames and groups.
+    n_outer, n_inner : int, default 5 and 4
+        Outer and inner folds (``n_inner=0``: no inner CV, the grid must have one
+        setting).
+    quick : bool, default False
+        The family's reduced grid.
+    jobs : int, default 1
+        Worker processes for independent fits (1 = run in this process).
+    seed : int, default 0
+        Seed of the folds and the fits.
+    settings : list of dict, optional
+        The grid (default ``family.settings(quick)``).
+    progress : callable, optional
+        Factory ``progress(total) -> tqdm-like`` with ``update(n)`` and ``close()``; the
+        CLI passes tqdm.
+    plan : list of OuterFold, optional
+        Precomputed :func:`.folds.nested_folds` (default: from groups / types).
+    selection : {"mt", "balanced"}, default "mt"
+        The inner-validation score that picks the setting: the paper's mt, or
+        :func:`.metrics.balanced_window_score`.
+    executor : FitExecutor, optional
+        Where the fits run (:mod:`.executors`, e.g. a Dask cluster); default
+        :func:`.executors.make_executor` of ``jobs``. A given executor is not closed. The
+        results do not depend on it (every fit has its own seed).
+    score_window : (float, float), optional
+        (start, end) seconds before the event over which the selection score (and the
+        reported inner mt) is computed; default :data:`.metrics.MT_WINDOW` (the paper's
+        JAAD window, 1.33 .. -1 s; its NTU protocol uses (2.0, -0.5)).
+
+    Returns
+    -------
+    NestedCVResult
+        The outer-test predictions of every sequence (``scored``), per outer fold the
+        chosen setting and its inner scores (``folds``), the number of fits and the run's
+        timings.
+
+    Raises
+    ------
+    ValueError
+        On an unknown ``selection``, an empty grid or folds that cannot be made.
+    RuntimeError
+        When a refit fails; a failing inner fit only disqualifies its setting (logged as
+        a warning).
     """
     if selection not in SELECTION_SCORES:
         raise ValueError(f"selection {selection!r}: expected one of {list(SELECTION_SCORES)}")
