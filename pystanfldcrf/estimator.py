@@ -638,12 +638,13 @@ class FLDCRFEstimator:
         Returns
         -------
         labels
-            ``classes_`` values per frame, in the container of ``X``.
+            The ``classes_`` value of each frame's state on that path (same container as
+            ``X``).
 
         Raises
         ------
         RuntimeError
-            When the model is not fitted.
+            If called before :meth:`fit` or :meth:`load`.
         """
         xs, kind = self._transform(X, lengths)
         return restore_container([self._decode_one(x) for x in xs], kind)

@@ -209,13 +209,9 @@ class LSTMClassifier:
 
         Parameters
         ----------
-        X : list of (T_i, D) arrays, or one (sum T_i, D) array with ``lengths``, or one
-            (n, T, D) array
-            The training sequences (see :mod:`pystanfldcrf.sequences`).
-        y : labels in the container of ``X``
-            One label per frame.
-        lengths : sequence of int, optional
-            Sequence lengths when ``X`` is one concatenated array.
+        X, y, lengths
+            Sequences, per-frame labels and (for one concatenated array) the lengths, as
+            for :meth:`pystanfldcrf.FLDCRF.fit` (see :mod:`pystanfldcrf.sequences`).
         sample_weight : array-like of shape (n_sequences,), optional
             One weight w_n >= 0 per sequence (default all 1), as in
             :meth:`pystanfldcrf.FLDCRF.fit`: sequence n's loss is multiplied by

@@ -40,7 +40,6 @@ spreads is at least the spread of balanced (``jaad.report.analysis.lean_and_bala
 
 from __future__ import annotations
 
-import argparse
 import logging
 import sys
 import time
@@ -63,15 +62,13 @@ from pystanfldcrf.experiments.jaad.report.analysis import (
     value_spread,
 )
 from pystanfldcrf.experiments.jaad.report.replication import load_replication
+from pystanfldcrf.experiments.jaad.studies import study_parser
+from pystanfldcrf.experiments.reporting import fmt, table_row
 from pystanfldcrf.machine import machine_description
 
 #: the committed report's systems: (model, feature set)
 SYSTEMS = (("fldcrf", "mtn"), ("fldcrf", "mtn+veh"), ("fldcrf", "mtn+veh+sta"),
            ("lstm", "mtn"), ("lstm", "mtn+veh"))
-
-
-def fmt(v: float | None, digits: int = 1) -> str:
-    return "-" if v is None else f"{v:.{digits}f}"
 
 
 def replication_rows(data: dict) -> list[str]:
@@ -169,17 +166,14 @@ NULL_DRAWS = 2000
 def trend_null_rows(run: str, name: str, scored, starts: dict[str, int]) -> list[str]:
     """Section 4's rows of one run and system: per flat type the observed spread, the
     composition's, and the trend-free null's median, share within the bound and p."""
-    rows = []
-    for typ, r in age_trend_null(scored, starts, n_draws=NULL_DRAWS).items():
-        rows.append(f"| {run} | {name} | {typ} | {int(r['sequences'])} | {r['observed']:.1f} "
-                    f"| {r['composition']:.1f} | {r['null_median']:.1f} | "
-                    f"{100 * r['null_within_bound']:.0f} % | {r['p_at_least']:.3f} |")
-    return rows
+    return [table_row([run, name, typ, int(r["sequences"]), f"{r['observed']:.1f}",
+                       f"{r['composition']:.1f}", f"{r['null_median']:.1f}",
+                       f"{100 * r['null_within_bound']:.0f} %", f"{r['p_at_least']:.3f}"])
+            for typ, r in age_trend_null(scored, starts, n_draws=NULL_DRAWS).items()]
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
+    ap = study_parser(__doc__)
     ap.add_argument("--report", type=Path, default=Path("reports/jaad"),
                     help="folder of the committed report (systems/, replication.json)")
     ap.add_argument("--records", type=Path, default=Path(".cache/jaad_replication"),

@@ -78,7 +78,6 @@ selections' reports were made with ``interpolate``.
 
 from __future__ import annotations
 
-import argparse
 import logging
 import sys
 import time
@@ -119,6 +118,8 @@ from pystanfldcrf.experiments.jaad.protocol import JAAD_SEQUENCE_WEIGHTS, JAAD_T
 from pystanfldcrf.experiments.jaad.report import analysis as ja
 from pystanfldcrf.experiments.jaad.report import rows as jt
 from pystanfldcrf.experiments.jaad.rules import TRACK_STARTS
+from pystanfldcrf.experiments.jaad.studies import study_parser
+from pystanfldcrf.experiments.reporting import fmt
 from pystanfldcrf.features import (
     EGO_COLUMNS,
     GAP_FILLS,
@@ -320,7 +321,7 @@ def shared_motion_stats(ann, seqs) -> dict:
 
 
 def _f(v) -> str:
-    return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.1f}"
+    return fmt(v, missing="n/a")
 
 
 #: the report each single-measurement mode writes without --out
@@ -330,8 +331,7 @@ MODE_REPORTS = {"training": "training_design.md", "dynamics": "dynamics.md",
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
+    ap = study_parser(__doc__)
     ap.add_argument("--setting", default="1/1", help="FLDCRF layers/states (default 1/1)")
     ap.add_argument("--jobs", type=int, default=1, help="parallel fits (default 1)")
     ap.add_argument("--out", type=Path, default=None,
@@ -1005,16 +1005,10 @@ def _rule_text() -> str:
 def context_design(args, seqs, plan, layers, states, starts, t_start) -> int:
     """``--context``: the ego-label encoding x ego depth on the inner CV, the rest of the
     design as the systems' (round 4; module doc of context_design.md)."""
-    variants = {}
-    for encoding in CONTEXT_ENCODINGS:
-        tables = {s.id: track_table(s, ego_encoding=encoding, gap_fill="interpolate")
-                  for s in seqs}
-        variants.update({(encoding, depth): (tables, partial(context_columns, depth=depth))
-                         for depth in CONTEXT_DEPTH})
-    results = design_round(args.jobs, seqs, plan, layers, states, starts, variants)
-    eligible = [k for k in results if k[0] in CONTEXT_ONLINE]
-    chosen = choose_training({k: results[k] for k in eligible})
-    wall = time.perf_counter() - t_start
+    tables = {encoding: {s.id: track_table(s, ego_encoding=encoding, gap_fill="interpolate")
+                         for s in seqs} for encoding in CONTEXT_ENCODINGS}
+    results, eligible, chosen, wall = _depth_round(args, seqs, plan, layers, states, starts,
+                                                   tables, CONTEXT_ONLINE, t_start)
     lines = ["# JAAD: the vehicle-context columns (inner-CV selection, round 4)", "",
              f"Command: `.venv/bin/python -m pystanfldcrf.experiments.jaad.studies.diagnostics "
              f"--context --setting "
@@ -1040,18 +1034,26 @@ def context_design(args, seqs, plan, layers, states, starts, t_start) -> int:
     return finish_round(args, lines, results, chosen, eligible, "ego labels | depth", wall)
 
 
+def _depth_round(args, seqs, plan, layers, states, starts, tables: dict, online, t_start):
+    """A round over (key, with / without ego depth): ``tables`` maps each key to its
+    feature tables by sequence id; chosen among the keys in ``online``. Returns (results,
+    eligible, chosen, wall seconds)."""
+    variants = {}
+    for key, by_id in tables.items():
+        variants.update({(key, depth): (by_id, partial(context_columns, depth=depth))
+                         for depth in CONTEXT_DEPTH})
+    results = design_round(args.jobs, seqs, plan, layers, states, starts, variants)
+    eligible = [k for k in results if k[0] in online]
+    chosen = choose_training({k: results[k] for k in eligible})
+    return results, eligible, chosen, time.perf_counter() - t_start
+
+
 def gaps_design(args, seqs, plan, layers, states, starts, t_start) -> int:
     """``--gaps``: how fully occluded / missing frames are filled x ego depth on the inner
     CV (round 5; the ego labels as the systems read them)."""
-    variants = {}
-    for fill in GAP_FILLS:
-        tables = {s.id: track_table(s, gap_fill=fill) for s in seqs}
-        variants.update({(fill, depth): (tables, partial(context_columns, depth=depth))
-                         for depth in CONTEXT_DEPTH})
-    results = design_round(args.jobs, seqs, plan, layers, states, starts, variants)
-    eligible = [k for k in results if k[0] in ONLINE_GAP_FILLS]
-    chosen = choose_training({k: results[k] for k in eligible})
-    wall = time.perf_counter() - t_start
+    tables = {fill: {s.id: track_table(s, gap_fill=fill) for s in seqs} for fill in GAP_FILLS}
+    results, eligible, chosen, wall = _depth_round(args, seqs, plan, layers, states, starts,
+                                                   tables, ONLINE_GAP_FILLS, t_start)
     unobserved = sum(int((~s.track_observed[s.start:s.stop]).sum()) for s in seqs)
     frames = sum(s.n_frames for s in seqs)
     by_type = {t: sum(int((~s.track_observed[s.start:s.stop]).sum()) for s in seqs

@@ -38,7 +38,6 @@ systems' rules and features):
 
 from __future__ import annotations
 
-import argparse
 import logging
 import sys
 import time
@@ -59,6 +58,7 @@ from pystanfldcrf.experiments.jaad.report.analysis import (
     auc,
     best_balanced_accuracy,
 )
+from pystanfldcrf.experiments.jaad.studies import study_parser
 from pystanfldcrf.features import SPEED_COLUMNS
 from pystanfldcrf.features.motion import scaled_lateral_displacement
 from pystanfldcrf.machine import machine_description
@@ -253,8 +253,7 @@ def other_rows(df: pd.DataFrame, what: str) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
+    ap = study_parser(__doc__)
     ap.add_argument("--report", type=Path, default=Path("reports/jaad"),
                     help="folder of the committed report's systems/ records")
     ap.add_argument("--out", type=Path, default=Path("reports/jaad/evidence_by_size.md"))

@@ -11,9 +11,7 @@ the epochs dropped from the paper's 1000-epoch schedule would have been selected
 
 from __future__ import annotations
 
-import argparse
 import logging
-import os
 import sys
 import time
 from pathlib import Path
@@ -28,11 +26,12 @@ from pystanfldcrf.evaluation import (
 )
 from pystanfldcrf.experiments.jaad import protocol as jp
 from pystanfldcrf.experiments.jaad.features import cv_data
+from pystanfldcrf.experiments.jaad.studies import study_parser
+from pystanfldcrf.experiments.reporting import publish
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
+    ap = study_parser(__doc__)
     ap.add_argument("--epochs", type=int, default=400)
     ap.add_argument("--every", type=int, default=50)
     ap.add_argument("--out", type=Path, default=Path("reports/lstm-checkpoints.md"))
@@ -66,10 +65,7 @@ def main(argv: list[str] | None = None) -> int:
                          f"| {c['A']:.3f} | {w:.1f} |")
             print(lines[-1], flush=True)
     lines += ["", f"Run time: {(time.perf_counter() - t_start) / 60:.1f} min.", ""]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, args.out)
+    publish(args.out, lines)
     print(f"wrote {args.out}")
     return 0
 

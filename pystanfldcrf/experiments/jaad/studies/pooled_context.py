@@ -24,7 +24,6 @@ balanced accuracy).
 
 from __future__ import annotations
 
-import argparse
 import logging
 import sys
 import time
@@ -39,6 +38,7 @@ from pystanfldcrf.experiments.jaad.features import system_columns, track_table
 from pystanfldcrf.experiments.jaad.report import analysis as ja
 from pystanfldcrf.experiments.jaad.report.sections import lean_table
 from pystanfldcrf.experiments.jaad.studies import diagnostics as jd
+from pystanfldcrf.experiments.jaad.studies import study_parser
 from pystanfldcrf.features import EGO_COLUMNS
 from pystanfldcrf.machine import machine_description
 
@@ -99,8 +99,7 @@ def round_main(argv: list[str] | None, doc: str, module: str, title: str, defaul
     uses; None: :data:`VARIANTS`) on the draws of ``--seeds``, choose among the ones other
     than ``reference`` by the training-design rule and write the page (``title``; the lines
     of ``preamble(args)``, if given, before its tables)."""
-    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
-    ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
+    ap = study_parser(doc)
     ap.add_argument("--seeds", default="0,1,2,3,4,5", help="draws (default 0-5)")
     ap.add_argument("--jobs", type=int, default=1, help="parallel fits (default 1)")
     ap.add_argument("--out", type=Path, default=Path(default_out))

@@ -35,7 +35,6 @@ mixes two designs.
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import sys
@@ -63,6 +62,8 @@ from pystanfldcrf.experiments.jaad.report.analysis import (
 )
 from pystanfldcrf.experiments.jaad.report.paper import paper_row
 from pystanfldcrf.experiments.jaad.report.replication import current_runs
+from pystanfldcrf.experiments.jaad.studies import study_parser
+from pystanfldcrf.experiments.reporting import fmt, table_head
 from pystanfldcrf.machine import machine_description
 
 logger = logging.getLogger("jaad_replication")
@@ -133,7 +134,7 @@ def run_one(mode: str, seed: int, jobs: int, cache: Path, data, progress,
 
 
 def _f(v, nd: int = 1) -> str:
-    return "n/a" if v is None else f"{v:.{nd}f}"
+    return fmt(v, nd, missing="n/a")
 
 
 def context_gain(run: dict, window: str = "2-0") -> dict[str, float | None]:
@@ -177,10 +178,9 @@ def spread_section(runs: dict) -> list[str]:
     lines = ["## Track-age spread (FLDCRF-(mtn+veh), outer test; the issue's bound: "
              f"<= {AGE_SPREAD_BOUND:g} points)", "",
              f"![accuracy by track age per run]({PLOT_NAME})", "",
-             "| run | sequences (cross/stop/start/stand) | frames | crossing | standing | "
-             "standing, 95 % interval over resampled sequences | both within the bound | "
-             "fit minutes (its systems) |",
-             "|---|---|---|---|---|---|---|---|"]
+             *table_head(["run", "sequences (cross/stop/start/stand)", "frames", "crossing",
+                          "standing", "standing, 95 % interval over resampled sequences",
+                          "both within the bound", "fit minutes (its systems)"])]
     for key, r in runs.items():
         s = r["systems"][MAIN]
         c = r["counts"]
@@ -229,10 +229,10 @@ def balanced_section(runs: dict, design_ids: list[str] | None = None) -> list[st
     lines = ["## Balanced accuracy and the vehicle context", "",
              "FLDCRF-(mtn+veh) unless named; context gain = FLDCRF-(mtn+veh) - FLDCRF-(mtn), "
              "points.", "",
-             "| run | balanced 2-0 s | balanced 0-(-1) s | lowest over the six windows | "
-             "FLDCRF-(mtn) balanced 2-0 s | context gain 2-0 s: stand & start | cross & stop "
-             "| balanced | selected settings (outer folds) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             *table_head(["run", "balanced 2-0 s", "balanced 0-(-1) s",
+                          "lowest over the six windows", "FLDCRF-(mtn) balanced 2-0 s",
+                          "context gain 2-0 s: stand & start", "cross & stop", "balanced",
+                          "selected settings (outer folds)"])]
     for key, r in runs.items():
         s = r["systems"][MAIN]
         g = r["context_gain"]
@@ -338,8 +338,7 @@ def report(runs: dict, command: str, committed: Path, quick: bool = False,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
+    ap = study_parser(__doc__)
     ap.add_argument("--seeds", default="0,1,2,3,4,5", help="paper draws (default 0-5)")
     ap.add_argument("--all", action="store_true", help="also every eligible sequence, seed 0")
     ap.add_argument("--jobs", type=int, default=1, help="parallel fits (default 1)")

@@ -67,6 +67,7 @@ from pystanfldcrf.experiments.ntu_sim.scenes import (
     scene_seeds,
     true_approaching_context,
 )
+from pystanfldcrf.experiments.reporting import publish
 from pystanfldcrf.features import feature_columns
 from pystanfldcrf.features.context import APPROACHING_COLUMNS
 from pystanfldcrf.machine import machine_description
@@ -519,11 +520,7 @@ def main(argv=None) -> int:
     command = "python -m pystanfldcrf.experiments.ntu_sim.studies.diagnostics " + " ".join(
         argv if argv is not None else sys.argv[1:])
     text = report(per, pr, sel, command.strip(), time.perf_counter() - t0, os.getloadavg())
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, out)
+    publish(args.out, text)
     print(text)
     return 0
 
