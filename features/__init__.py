@@ -38,7 +38,7 @@ from .motion import (
 from .shape import SHAPE_COLUMNS, box_shape
 from .spatial import SPATIAL_COLUMNS, load_mask, spatial_context
 from .table import FEATURE_GROUPS, FEATURE_SETS, feature_columns, track_features
-from .tracks import GAP_FILLS, ONLINE_GAP_FILLS, hold_gaps, interpolate_gaps, smooth_track
+from .tracks import GAP_FILLS, hold_gaps, interpolate_gaps, smooth_track
 
 __all__ = [
     "Camera",
@@ -53,7 +53,6 @@ __all__ = [
     "GAP_FILLS",
     "MOTION_COLUMNS",
     "MOTION_METHODS",
-    "ONLINE_GAP_FILLS",
     "ORIENTATIONS",
     "SHAPE_COLUMNS",
     "SPATIAL_COLUMNS",

@@ -44,7 +44,6 @@ logger = logging.getLogger(__name__)
 
 #: how :func:`smooth_track` fills unobserved frames; "predict" and "hold" read no later frame
 GAP_FILLS = ("interpolate", "predict", "hold")
-ONLINE_GAP_FILLS = ("predict", "hold")
 
 
 def interpolate_gaps(boxes, observed) -> np.ndarray:

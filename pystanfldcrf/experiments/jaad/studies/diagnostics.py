@@ -124,12 +124,13 @@ from pystanfldcrf.features import (
     EGO_COLUMNS,
     GAP_FILLS,
     MOTION_COLUMNS,
-    ONLINE_GAP_FILLS,
     SPEED_COLUMNS,
     track_features,
 )
 from pystanfldcrf.machine import machine_description
 
+#: the gap fills of round 5 that read no later frame (the eligible ones)
+ONLINE_GAP_FILLS = ("predict", "hold")
 FEATURES = [("paper", "signed"), ("pinhole", "signed"), ("scaled", "signed"),
             ("paper", "heading"), ("scaled", "heading")]
 #: prior variances of the FLDCRF transition weights tried (1.0 = the library default)
