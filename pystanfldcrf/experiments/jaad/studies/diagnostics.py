@@ -331,6 +331,19 @@ MODE_REPORTS = {"training": "training_design.md", "dynamics": "dynamics.md",
                 "context": "context_design.md", "gaps": "gaps_design.md"}
 
 
+#: what each single-measurement mode (option --MODE) measures
+MODE_HELP = {
+    "dynamics": "the FLDCRF dynamics check (one fit, no fold scoring)",
+    "training": "the training-design selection (sequence weights x transition prior, inner "
+                "CV) and its dynamics check",
+    "drift_only": "measurement 1 (no fitting), every type by track age",
+    "context_drift": "the vehicle-context columns by track age (no fitting), paper draw and "
+                     "every eligible sequence",
+    "context": "the vehicle-context selection (ego-label encoding x depth, inner CV)",
+    "gaps": "the gap-fill selection (occluded frames' boxes x depth, inner CV)",
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = study_parser(__doc__)
     ap.add_argument("--setting", default="1/1", help="FLDCRF layers/states (default 1/1)")
@@ -340,24 +353,11 @@ def main(argv: list[str] | None = None) -> int:
                          "own: training_design.md, dynamics.md, drift_by_age.md, "
                          "context_design.md, "
                          "context_by_age.md)")
-    ap.add_argument("--dynamics", action="store_true",
-                    help="only the FLDCRF dynamics check (one fit, no fold scoring), to --out")
-    ap.add_argument("--training", action="store_true",
-                    help="only the training-design selection (sequence weights x transition "
-                         "prior, inner CV) and its dynamics check, to --out")
+    for mode, text in MODE_HELP.items():
+        ap.add_argument("--" + mode.replace("_", "-"), action="store_true",
+                        help=f"only {text}, to --out")
     ap.add_argument("--inputs", choices=("mtn+veh", "mtn"), default="mtn+veh",
                     help="feature set of --training (default mtn+veh, the systems' final)")
-    ap.add_argument("--drift-only", action="store_true",
-                    help="only measurement 1 (no fitting), every type by track age, to --out")
-    ap.add_argument("--context-drift", action="store_true",
-                    help="only the vehicle-context columns by track age (no fitting), paper "
-                         "draw and every eligible sequence, to --out")
-    ap.add_argument("--context", action="store_true",
-                    help="only the vehicle-context selection (ego-label encoding x depth, "
-                         "inner CV), to --out")
-    ap.add_argument("--gaps", action="store_true",
-                    help="only the gap-fill selection (occluded frames' boxes x depth, inner "
-                         "CV), to --out")
     ap.add_argument("--track-start", choices=TRACK_STARTS, default=jp.DESIGN_TRACK_START,
                     help="rule 1's start of a track (default 'annotated': the rule every "
                          "committed page of this script was made with, before the systems' "
