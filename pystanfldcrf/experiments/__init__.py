@@ -9,6 +9,9 @@ and writes a report under ``reports/``.
   ``pystanfldcrf benchmark jaad-crossing``);
 - :mod:`.multilabel_example`: the worked two-label example of reports/multilabel.md.
 
+:mod:`.reporting` holds what their report writers share (number formats, markdown tables,
+atomic publishing).
+
 The library core (estimators, inference, structure, sequences, toolchain, Stan I/O,
 features, evaluation) imports nothing from here (tests/test_imports.py holds it).
 """
