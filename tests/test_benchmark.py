@@ -287,3 +287,19 @@ def test_report_tool_adds_another_runs_subset(jaad_root, tmp_path):
     doc = json.loads((tmp_path / "a" / "results.json").read_text())
     assert set(doc["subsets"]) == {"beh", "all"}
     assert "## JAAD_all" in (tmp_path / "a" / "README.md").read_text()
+
+
+def test_the_benchmark_fldcrf_grid_is_the_reported_one():
+    """The FLDCRF settings of the benchmark are its own grid (1/1, 1/2, 2/2, as the report's
+    protocol paragraph says), not the nested CV's paper grid of the same family."""
+    from pystanfldcrf.evaluation.families import FLDCRFFamily
+    from pystanfldcrf.experiments.crossing_benchmark.models import FLDCRFSamples
+    from pystanfldcrf.experiments.crossing_benchmark.report import protocol_text
+
+    full = [(s["n_layers"], s["n_states"]) for s in FLDCRFSamples().settings(False)]
+    assert full == [(1, 1), (1, 2), (2, 2)]
+    assert [(s["n_layers"], s["n_states"]) for s in FLDCRFSamples().settings(True)] == \
+        [(1, 1), (1, 2)]
+    assert full != [(s["n_layers"], s["n_states"]) for s in FLDCRFFamily().settings(False)]
+    text = " ".join(protocol_text())
+    assert all(f"{a}/{b}" in text for a, b in full)

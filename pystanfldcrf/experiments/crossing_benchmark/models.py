@@ -23,9 +23,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: FLDCRF (layers, states per label): linear-chain CRF, LDCRF, two-layer FLDCRF
-FLDCRF_GRID = [(1, 1), (1, 2), (2, 2)]
-FLDCRF_QUICK_GRID = [(1, 1), (1, 2)]
+#: the benchmark's FLDCRF grid (layers, states per label): linear-chain CRF, LDCRF,
+#: two-layer FLDCRF (not the nested CV's ``evaluation.FLDCRF_GRID``), and its quick one
+BENCHMARK_GRID = [(1, 1), (1, 2), (2, 2)]
+BENCHMARK_QUICK_GRID = [(1, 1), (1, 2)]
 LOGISTIC_L2 = [0.01, 0.1, 1.0, 10.0, 100.0]
 
 
@@ -48,10 +49,10 @@ class FLDCRFSamples:
         self.algorithm = algorithm
 
     def settings(self, quick: bool) -> list[dict]:
-        """The FLDCRF grid of the nested CV (:class:`FLDCRFFamily`'s, or its quick one)."""
-        from pystanfldcrf.evaluation.families import FLDCRFFamily
-
-        return FLDCRFFamily().settings(quick)
+        """:data:`BENCHMARK_GRID` (or its quick one) as settings."""
+        keys = ("n_layers", "n_states")
+        return [dict(zip(keys, s, strict=True))
+                for s in (BENCHMARK_QUICK_GRID if quick else BENCHMARK_GRID)]
 
     def prepare(self) -> None:
         from pystanfldcrf.evaluation.families import FLDCRFFamily
@@ -159,6 +160,5 @@ def get_model(name: str):
         raise ValueError(f"unknown benchmark model {name!r}; known: {sorted(MODELS)}") from None
 
 
-__all__ = ["FLDCRF_GRID", "MODELS", "FLDCRFSamples", "LSTMSamples", "LogisticSamples",
-           "SampleFit",
-           "get_model"]
+__all__ = ["BENCHMARK_GRID", "BENCHMARK_QUICK_GRID", "MODELS", "FLDCRFSamples", "LSTMSamples",
+           "LogisticSamples", "SampleFit", "get_model"]
