@@ -56,7 +56,7 @@ import numpy as np
 import pandas as pd
 
 from pystanfldcrf.evaluation import CVData, aligned_table, get_family, nested_folds
-from pystanfldcrf.evaluation.labels import training_labels
+from pystanfldcrf.evaluation.labels import FPS, training_labels
 from pystanfldcrf.evaluation.metrics import ScoredSequences, mt_components
 from pystanfldcrf.experiments.ntu_sim.context import camera_vehicle_offsets, depth_lines
 from pystanfldcrf.experiments.ntu_sim.experiment import NTU_MT_WINDOW
@@ -73,7 +73,6 @@ from pystanfldcrf.features.context import APPROACHING_COLUMNS
 from pystanfldcrf.machine import machine_description
 from pystanfldcrf.simulator import RoadLayout, SimulationConfig, road_direction, simulate_scene
 
-FPS = 15.0
 SETTING = {"n_layers": 1, "n_states": 2}
 #: index of SETTING in the paper's grid (1/1, 1/2, ...): the protocol's fit seeds
 SETTING_INDEX = 1
