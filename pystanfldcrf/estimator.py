@@ -35,8 +35,8 @@ from pystanfldcrf.structure import PARAM_GROUPS, Layout
 __all__ = [
     "ALGORITHMS",
     "FORMAT_VERSION",
-    "METHODS",
-    "MODES",
+    "FIT_METHODS",
+    "PROBA_MODES",
     "SETTINGS",
     "ConvergenceWarning",
     "FLDCRFEstimator",
@@ -51,8 +51,8 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 ALGORITHMS = ("bfgs", "lbfgs")
-MODES = ("filter", "smooth")
-METHODS = ("optimize", "sample")
+PROBA_MODES = ("filter", "smooth")
+FIT_METHODS = ("optimize", "sample")
 FORMAT_VERSION = 1
 #: constructor settings of every estimator, in the order of ``get_params``
 SETTINGS = ("n_layers", "n_states", "partition", "sigma2", "standardize", "algorithm",
@@ -483,7 +483,7 @@ class FLDCRFEstimator:
         RuntimeError
             From cmdstanpy, when Stan's optimizer or sampler fails.
         """
-        if method not in METHODS:
+        if method not in FIT_METHODS:
             raise ValueError(f"method must be 'optimize' or 'sample', got {method!r}")
         if sample_options and method != "sample":
             raise ValueError(f"options {sorted(sample_options)} are only used with "
@@ -559,8 +559,8 @@ class FLDCRFEstimator:
     def _proba(self, xs: list[np.ndarray], mode: str, interval: float | None) -> Any:
         """Per-sequence probabilities at ``params_``, or posterior means (and credible
         bounds with ``interval``) after sampling."""
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if mode not in PROBA_MODES:
+            raise ValueError(f"mode must be one of {PROBA_MODES}, got {mode!r}")
         if getattr(self, "posterior_", None) is not None:
             mean, lo, hi = self.posterior_.proba(
                 lambda p, x: self._proba_one(p, x, mode), xs, interval)

@@ -74,7 +74,7 @@ def run_crossing(args) -> int:
     from tqdm import tqdm
 
     from pystanfldcrf.experiments.crossing_benchmark.report import write_report
-    from pystanfldcrf.experiments.crossing_benchmark.run import DEFAULT_SYSTEMS, run_benchmark
+    from pystanfldcrf.experiments.crossing_benchmark.run import BENCHMARK_SYSTEMS, run_benchmark
 
     from ..machine import machine_description
 
@@ -90,7 +90,7 @@ def run_crossing(args) -> int:
     def progress(total, desc):
         return tqdm(total=total, desc=desc, unit="task", dynamic_ncols=True)
 
-    systems = {m: inputs or DEFAULT_SYSTEMS.get(m, ("box+speed",)) for m in models}
+    systems = {m: inputs or BENCHMARK_SYSTEMS.get(m, ("box+speed",)) for m in models}
     grids = {}
     if args.fldcrf_grid:
         try:

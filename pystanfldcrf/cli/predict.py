@@ -16,7 +16,7 @@ from pystanfldcrf.cli._table_commands import (
 )
 from pystanfldcrf.frame_tables import check_output_path, predictions_frame, write_table
 
-MODES = ("filter", "smooth", "viterbi")
+PREDICT_MODES = ("filter", "smooth", "viterbi")
 
 EPILOG = """examples:
   pystanfldcrf predict model.json tracks.csv -o predictions.csv
@@ -37,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         epilog=EPILOG)
     add_file_arguments(p, model=True,
                        output=("OUT", "predictions table to write (.csv, .parquet)"))
-    p.add_argument("--mode", choices=MODES, default="filter",
+    p.add_argument("--mode", choices=PREDICT_MODES, default="filter",
                    help="filter (default), smooth or viterbi")
     add_feature_options(p, from_model=True)
     add_table_options(p, defaults_from_model=True)

@@ -37,7 +37,7 @@ logger = logging.getLogger(__name__)
 
 #: the default systems: FLDCRF on the benchmark's inputs and on our richest feature set
 #: (each FLDCRF fit on JAAD_all takes minutes), the cheap references on all three
-DEFAULT_SYSTEMS = {"fldcrf": ("box+speed", "mtn+veh"),
+BENCHMARK_SYSTEMS = {"fldcrf": ("box+speed", "mtn+veh"),
                    "logreg": ("box+speed", "mtn", "mtn+veh"),
                    "lstm": ("box+speed", "mtn+veh")}
 #: --quick: this many videos of each split (in sorted order) and the reduced grids
@@ -93,7 +93,7 @@ def run_benchmark(data_root=None, *, subsets=("beh", "all"), systems=None,
                   grids: dict[str, list[dict]] | None = None) -> dict:
     """Run the benchmark; returns the results document (see :mod:`.report`).
     ``grids``: {model: settings} replacing a family's grid."""
-    systems = systems or DEFAULT_SYSTEMS
+    systems = systems or BENCHMARK_SYSTEMS
     for model, sets in systems.items():
         get_model(model)
         for s in sets:
@@ -193,4 +193,4 @@ def _references(tr: BenchmarkSamples, te: BenchmarkSamples) -> dict:
             "never crossing": benchmark_metrics(te.label, np.zeros(len(te)))}
 
 
-__all__ = ["DEFAULT_SYSTEMS", "run_benchmark"]
+__all__ = ["BENCHMARK_SYSTEMS", "run_benchmark"]
