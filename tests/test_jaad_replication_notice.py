@@ -67,6 +67,7 @@ def test_notice_needs_this_seed_and_another_draw():
 
 def test_load_replication_reads_the_file_and_refuses_a_damaged_one(tmp_path, caplog):
     assert load_replication(tmp_path) is None
+    (tmp_path / REPLICATION_FILE).parent.mkdir(parents=True, exist_ok=True)
     (tmp_path / REPLICATION_FILE).write_text(json.dumps(_data()))
     assert load_replication(tmp_path)["runs"]["paper-seed1"]["seed"] == 1
     broken = _data()

@@ -105,15 +105,95 @@ def write_report(out: str | os.PathLike, doc: dict, command: str, machine: str) 
     doc = dict(doc, command=command, machine=machine, paper=PAPER,
                date_utc=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"))
     write_json_atomic(out / "results.json", doc)
+    plot_glance(doc, out / "metrics.png")
     text = "\n".join(_markdown(doc)) + "\n"
     atomic.write_text(out / "README.md", text)
     return out / "README.md"
 
 
+def _published(subset: str) -> list[tuple[str, tuple]]:
+    """(name, (Acc, AUC, F1)) of every published row of ``subset`` (Table 2, then PCPA)."""
+    rows = [(f"{m} ({v})", vals[subset][:3]) for m, v, _, vals in PUBLISHED_TABLE2
+            if subset in vals]
+    if subset in PUBLISHED_PCPA:
+        rows.append(("PCPA", PUBLISHED_PCPA[subset]))
+    return rows
+
+
+def at_a_glance(doc: dict) -> list[str]:
+    """The headline table (ours, the constant, the published best and PCPA), the figure
+    and what it shows, per subset."""
+    lines = ["## At a glance", "",
+             "Test split, at the benchmark's threshold 0.5 (AUC of the 0/1 predictions, as "
+             "the benchmark computes it); published rows from "
+             "[docs/paper-results.md](../../docs/paper-results.md).", "",
+             "| subset | system | Acc | AUC | F1 |", "|---|---|---|---|---|"]
+    said = []
+    for subset, res in doc["subsets"].items():
+        name = SUBSET_NAMES.get(subset, subset)
+        ours = {n: s["test"] for n, s in res["systems"].items() if not s.get("failed")}
+        for n, t in ours.items():
+            lines.append(f"| {name} | {n} (ours) | {_f(t['acc'])} | {_f(t['auc'])} | "
+                         f"{_f(t['f1'])} |")
+        ref = res.get("references", {}).get("always crossing")
+        if ref:
+            lines.append(f"| {name} | *always crossing* | {_f(ref['acc'])} | "
+                         f"{_f(ref['auc'])} | {_f(ref['f1'])} |")
+        pub = _published(subset)
+        for i, metric in enumerate(("Acc", "AUC", "F1")):
+            top = max(pub, key=lambda r, i=i: r[1][i])
+            lines.append(f"| {name} | best published {metric}: {top[0]} | "
+                         + " | ".join(_f(v) for v in top[1]) + " |")
+        fl = {n: t for n, t in ours.items() if n.startswith("FLDCRF")}
+        if fl:
+            n, t = max(fl.items(), key=lambda kv: kv[1]["auc"])
+            best_auc = max(r[1][1] for r in pub)
+            said.append(f"On {name} our best FLDCRF by AUC ({n}) has AUC {_f(t['auc'])} "
+                        f"against the best published {_f(best_auc)}.")
+        if ref:
+            beat = sum(r[1][0] > ref["acc"] for r in pub)
+            said.append(f"Always predicting crossing has Acc {_f(ref['acc'])} and F1 "
+                        f"{_f(ref['f1'])} on {name}'s test split; {beat} of the {len(pub)} "
+                        "published models have a higher accuracy.")
+    lines += ["", "![test accuracy, AUC and F1](metrics.png)", "",
+              " ".join(said) + " What the rows say in full: [NOTES.md](NOTES.md).", ""]
+    return lines
+
+
+def plot_glance(doc: dict, path: Path) -> None:
+    """Bar chart of Acc / AUC / F1 per subset: ours, always crossing, best published."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    subsets = list(doc["subsets"])
+    fig, axes = plt.subplots(1, len(subsets), figsize=(5.5 * len(subsets), 3.6), squeeze=False)
+    for ax, subset in zip(axes[0], subsets, strict=True):
+        res = doc["subsets"][subset]
+        bars = [(n, (s["test"]["acc"], s["test"]["auc"], s["test"]["f1"]))
+                for n, s in res["systems"].items() if not s.get("failed")]
+        ref = res.get("references", {}).get("always crossing")
+        if ref:
+            bars.append(("always crossing", (ref["acc"], ref["auc"], ref["f1"])))
+        pub = _published(subset)
+        bars.append(("best published", tuple(max(r[1][i] for r in pub) for i in range(3))))
+        width = 0.8 / len(bars)
+        for k, (n, vals) in enumerate(bars):
+            ax.bar([i + k * width for i in range(3)], vals, width, label=n)
+        ax.set_xticks([i + 0.4 - width / 2 for i in range(3)], ["Acc", "AUC", "F1"])
+        ax.set_ylim(0, 1)
+        ax.set_title(SUBSET_NAMES.get(subset, subset))
+        ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def _markdown(doc: dict) -> list[str]:
     q = doc.get("quick")
     title = "# JAAD crossing benchmark (Kotseruba et al., WACV 2021)"
-    lines = [title + (" - QUICK run" if q else ""), ""]
+    lines = [title + (" - QUICK run" if q else ""), "", *at_a_glance(doc)]
     if q:
         lines += ["**--quick: the first few videos of each split and reduced grids; not the "
                   "benchmark.**", ""]
@@ -222,6 +302,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if args.add:
         write_json_atomic(out / "results.json", doc)
+    plot_glance(doc, out / "metrics.png")
     text = "\n".join(_markdown(doc)) + "\n"
     atomic.write_text(out / "README.md", text)
     print(out / "README.md")

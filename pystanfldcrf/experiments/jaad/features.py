@@ -50,15 +50,20 @@ from pystanfldcrf.features import EGO_ENCODINGS
 from .camera import approximate_camera
 from .rules import PRED_AHEAD, JAADSequence
 
-#: the JAAD systems' motion features (``track_features(method=..., orientation=...)``)
-MOTION_METHOD = "scaled"
+#: the JAAD systems' motion features (``track_features(method=..., orientation=...)``),
+#: re-chosen by the inner-CV mt (reports/jaad/studies/design_by_mt.md)
+MOTION_METHOD = "paper"
 MOTION_ORIENTATION = "signed"
 #: the JAAD systems' motion columns include the lateral speeds |a0| (group "spd")
 LATERAL_SPEEDS = True
 #: the box-shape columns (``pystanfldcrf.features.SHAPE_COLUMNS``, group "shp") a JAAD
 #: system with ``mtn`` gets after its motion columns (beyond the paper); () for none.
 #: "shp_step" was chosen on the inner CV of six draws (reports/jaad/shape_pooled.md)
-BOX_SHAPE: tuple[str, ...] = ("shp_step",)
+BOX_SHAPE: tuple[str, ...] = ("shp_step", "shp_ratio")
+#: whether the ``veh`` columns of a JAAD system keep ego_dep (the pedestrian's depth from
+#: its box height) beside the ego velocity one-hot; False since the design was re-chosen by
+#: the inner-CV mt (reports/jaad/studies/design_by_mt.md)
+EGO_DEPTH = False
 #: where the online predictors start filtering: "track" (its first sampled frame; the
 #: frames before a sequence are its history) or "sequence" (a cold start at its first frame)
 FILTER_FROM = "track"
@@ -151,10 +156,12 @@ def sequence_features(seq: JAADSequence, feature_set: str,
                       table: pd.DataFrame | None = None, *, lateral_speeds: bool | None = None,
                       history: bool = False):
     """(T, D) features of the sequence for a named feature set, and the column names
-    (:func:`system_columns`); with ``history``, also the (start, D) features of the track
-    before the sequence: (x, columns, history)."""
+    (:func:`system_columns`, without ego_dep unless :data:`EGO_DEPTH`); with ``history``,
+    also the (start, D) features of the track before the sequence: (x, columns, history)."""
     table = track_table(seq) if table is None else table
     cols = system_columns(feature_set, table.columns, lateral_speeds)
+    if not EGO_DEPTH:
+        cols = [c for c in cols if c != "ego_dep"]
     values = table[cols].to_numpy(dtype=float)[:seq.stop]
     if not np.isfinite(values).all():
         bad = [c for c, ok in zip(cols, np.isfinite(values).all(axis=0), strict=True)

@@ -32,6 +32,7 @@ from . import rules
 from .camera import HFOV_DEG
 from .features import (
     BOX_SHAPE,
+    EGO_DEPTH,
     EGO_ENCODING,
     FILTER_FROM,
     GAP_FILL,
@@ -47,11 +48,10 @@ FULL_PROTOCOL = {"n_outer": 5, "n_inner": 4, "per_type": None}
 QUICK_PROTOCOL = {"n_outer": 3, "n_inner": 2, "per_type": 10}
 #: prior variance of the FLDCRF transition weights on JAAD (the other groups keep 1.0) and
 #: the weighting of the training sequences (:data:`..evaluation.families.SEQUENCE_WEIGHTS`),
-#: chosen on the inner cross-validation only: the features and 0.1 first
-#: (reports/jaad/diagnostics.md), then lateral speeds x filter start x weights x prior
-#: (reports/jaad/training_design.md; with .features.LATERAL_SPEEDS and .FILTER_FROM)
+#: with the features of .features, chosen by the mean inner-validation mt among the
+#: variants the selection studies measured (reports/jaad/studies/design_by_mt.md)
 JAAD_TRANSITION_SIGMA2 = 0.01
-JAAD_SEQUENCE_WEIGHTS = "sequences"
+JAAD_SEQUENCE_WEIGHTS = "frames"
 #: the seed of the draw (sequences and folds) on whose inner cross-validation the design
 #: above was chosen (pystanfldcrf.experiments.jaad.studies.diagnostics); its outer test is not a
 #: fresh draw's
@@ -174,7 +174,8 @@ def system_design() -> dict:
               "lateral_speeds": LATERAL_SPEEDS}
     if BOX_SHAPE:  # (runs without box-shape columns keep their design record)
         motion["box_shape"] = list(BOX_SHAPE)
-    return {"motion_features": motion,
+    extra = {} if EGO_DEPTH else {"ego_depth": False}  # (earlier records keep theirs)
+    return {"motion_features": motion, **extra,
             "filter_from": FILTER_FROM, "ego_encoding": EGO_ENCODING, "gap_fill": GAP_FILL,
             "track_start": rules.TRACK_START,
             "fldcrf_family": default_family_kwargs("fldcrf")}

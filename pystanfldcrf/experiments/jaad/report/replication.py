@@ -22,7 +22,7 @@ from .analysis import AGE_SPREAD_BOUND, FLAT_TYPES, spreads_within_bound
 
 logger = logging.getLogger(__name__)
 
-REPLICATION_FILE = "replication.json"
+REPLICATION_FILE = "studies/replication.json"
 #: the system and window the notice summarises
 SYSTEM = "FLDCRF-mtn+veh"
 WINDOW = "2-0"
@@ -96,7 +96,7 @@ def replication_section(data: dict | None, seed: int, ids: list[str] | None = No
     lines = ["## This draw among other draws", "",
              f"The same design rerun on {len(others)} other seeds (the draw of the sequences "
              "beside the five the paper names, the folds and the fits; "
-             f"[replication.md](replication.md), `{data.get('command', '')}`). {SYSTEM}, "
+             f"[replication.md](studies/replication.md), `{data.get('command', '')}`). {SYSTEM}, "
              f"outer test, this report's draw (seed {seed}) against the range of the others:",
              ""]
     for t in FLAT_TYPES:
@@ -122,8 +122,8 @@ def replication_section(data: dict | None, seed: int, ids: list[str] | None = No
         lines.append(f"- vehicle context (FLDCRF-mtn+veh - FLDCRF-mtn), balanced {WINDOW} s: "
                      f"{own_gain:+.1f} points here, {_range(gains, '{:+.1f}')} on the others "
                      f"(positive on {sum(g > 0 for g in gains)} of {len(gains)}).")
-    pages = ("([training_design.md](training_design.md), [context_design.md]"
-             "(context_design.md), [gaps_design.md](gaps_design.md))")
+    pages = ("([training_design.md](studies/training_design.md), [context_design.md]"
+             "(studies/context_design.md), [gaps_design.md](studies/gaps_design.md))")
     here = ids if ids is not None else own[0].get("ids")
     if design_seed is not None and seed == design_seed and design_ids is not None and here:
         shared = len(set(here) & set(design_ids))

@@ -15,6 +15,7 @@ from pystanfldcrf.evaluation.results import system_name
 from .. import rules
 from ..features import (
     BOX_SHAPE,
+    EGO_DEPTH,
     EGO_ENCODING,
     FILTER_FROM,
     GAP_FILL,
@@ -64,7 +65,8 @@ def markdown(prep: PreparedSequences, protocol: dict, systems: dict, seq_figs: l
     chosen on, when the rules have changed it since, ``protocol.design_draw_ids``)."""
     notice = replication_section(replication, int(protocol["seed"]),
                                  [x.id for x in prep.sequences], DESIGN_SEED, design_ids)
-    lines = (title(prep, protocol, systems, wall_seconds) + notice + sequence_counts(prep)
+    lines = (title(prep, protocol, systems, wall_seconds, references) + notice
+             + sequence_counts(prep)
              + sequence_rules() + named_sequences(prep, scored) + ego_labels(prep)
              + motion_features(prep) + protocol_text(protocol)
              + window_groups(systems, references) + overall(systems, references)
@@ -74,11 +76,82 @@ def markdown(prep: PreparedSequences, protocol: dict, systems: dict, seq_figs: l
     return "\n".join(lines)
 
 
-def title(prep, protocol: dict, systems: dict, wall_seconds: float) -> list[str]:
-    """Title, quick-run warning, command, machine, systems and the paper's rows."""
+def mean_inner_mt(entry: dict) -> float | None:
+    """Mean over the outer folds of the selected setting's inner-validation mt (the
+    figure the paper reports as its mean validation mt)."""
+    vals = [f["inner_mt"][f["selected_key"]][f["variant"]] for f in entry.get("folds", [])
+            if f.get("selected_key") in f.get("inner_mt", {})]
+    return float(np.mean(vals)) if vals else None
+
+
+#: the paper's mean inner-validation mt of FLDCRF on JAAD (docs/paper-results.md)
+PAPER_INNER_MT = {"FLDCRF-mtn+veh": 1.3640}
+GLANCE_SYSTEMS = ("FLDCRF-mtn+veh", "LSTM-mtn+veh", "FLDCRF-mtn", "LSTM-mtn")
+
+
+def at_a_glance(systems: dict, references: dict) -> list[str]:
+    """The headline table beside the paper's figures, one figure, what it shows."""
+    cols = [("stand_start", "2-0"), ("cross_stop", "2-0"), ("overall", "1-0"),
+            ("overall", "0.5-0")]
+    lines = ["## At a glance", "",
+             "Outer-test accuracy (%) of the paper's final JAAD systems beside the paper's "
+             "published figures ([docs/paper-results.md](../../docs/paper-results.md)); "
+             "mt = mean inner-validation mt of the selected settings.", "",
+             "| system | standing & starting 2-0 s | crossing & stopping 2-0 s | all 1-0 s "
+             "| all 0.5-0 s | mt |", "|---|---|---|---|---|---|"]
+    for name in [n for n in GLANCE_SYSTEMS if n in systems]:
+        e = systems[name]
+        mt = mean_inner_mt(e)
+        lines.append(f"| {name} | " + " | ".join(pct(e["windows"][g].get(w)) for g, w in cols)
+                     + f" | {'-' if mt is None else f'{mt:.3f}'} |")
+        paper = {g: paper_row(name, g) or {} for g in ("stand_start", "cross_stop", "overall")}
+        if any(paper.values()):
+            pm = PAPER_INNER_MT.get(name)
+            lines.append(f"| {name} (paper) | " + " | ".join(
+                pct(paper[g].get(w)) for g, w in cols)
+                + f" | {'n/a' if pm is None else f'{pm:.3f}'} |")
+    for name, r in references.items():
+        lines.append(f"| *{name}* | " + " | ".join(pct(r["windows"][g].get(w))
+                                                 for g, w in cols) + " | |")
+    lines += ["", "![accuracy vs time](accuracy_vs_time.png)", ""]
+    fl, ls = systems.get("FLDCRF-mtn+veh"), systems.get("LSTM-mtn+veh")
+    said = []
+    pf = paper_row("FLDCRF-mtn+veh", "overall") or {}
+    if fl and pf.get("1-0") is not None:
+        v = fl["windows"]["overall"]["1-0"]
+        said.append(f"FLDCRF-(mtn+veh) is {abs(v - pf['1-0']):.1f} points "
+                    f"{'below' if v < pf['1-0'] else 'above'} the paper on all frames 1-0 s "
+                    f"before the event ({v:.1f} against {pf['1-0']:g} %).")
+    if fl and ls:
+        a, b = fl["windows"]["overall"]["1-0"], ls["windows"]["overall"]["1-0"]
+        said.append(f"The LSTM-(mtn+veh) is {abs(b - a):.1f} points "
+                    f"{'above' if b > a else 'below'} it in that window (the paper has "
+                    "FLDCRF 3 points ahead).")
+    if fl:
+        bal = balanced_accuracy(fl["windows_per_type"], "2-0")
+        said.append(f"Its balanced accuracy 2-0 s before the event is {bal:.1f} % (a "
+                    "constant predictor's is 50 %).")
+    always = references.get("always crossing")
+    if always and systems:
+        best = max(systems.values(), key=lambda e: e["mt"]["mt"])
+        if always["mt"]["mt"] > best["mt"]["mt"]:
+            said.append(f"On the outer test, always predicting crossing has a higher mt "
+                        f"({always['mt']['mt']:.3f}) than every system (best "
+                        f"{best['mt']['mt']:.3f}): on these sequences the paper's metric "
+                        "rewards the majority class of its window.")
+    said.append("The design was chosen by the inner-CV mt, as the paper chooses "
+                "([studies/design_by_mt.md](studies/design_by_mt.md)); what still differs "
+                "from the paper and why: [NOTES.md](NOTES.md); every study: "
+                "[studies/](studies/README.md).")
+    return lines + [" ".join(said), ""]
+
+
+def title(prep, protocol: dict, systems: dict, wall_seconds: float,
+          references: dict | None = None) -> list[str]:
+    """Title, At a glance, quick-run warning, command, machine, systems, the paper's rows."""
     q = prep.quick
     lines = [f"# JAAD reproduction{' (QUICK run: reduced grid, folds and sequences)' if q else ''}",
-             ""]
+             "", *at_a_glance(systems, references or {})]
     if q:
         lines += ["**This is the --quick CI configuration, not the paper's protocol.** "
                   "The full protocol is `pystanfldcrf reproduce jaad --jobs 2` "
@@ -94,11 +167,13 @@ def title(prep, protocol: dict, systems: dict, wall_seconds: float) -> list[str]
         "annotations only (no video). Feature sets: mtn (27 motion features"
         + (" + 9 lateral speeds" if LATERAL_SPEEDS else "")
         + (f" + box shape {', '.join(BOX_SHAPE)}" if BOX_SHAPE else "") + "), mtn+veh "
-        "(+ ego depth and ego velocity, the paper's final JAAD system), mtn+veh+sta (beyond "
+        + ("(+ ego depth and ego velocity" if EGO_DEPTH else "(+ ego velocity")
+        + ", the paper's final JAAD system), mtn+veh+sta (beyond "
         "the paper: + static traffic context). Systems in this report: "
         + ", ".join(systems) + ".", "",
         *pending(protocol, systems),
-        "The paper's published JAAD figures (`../shared/docs/paper-results.md`) are the "
+        "The paper's published JAAD figures ([docs/paper-results.md]"
+        "(../../docs/paper-results.md)) are the "
         "`(paper)` rows of every table, with our distance from them (ours - paper, "
         "percentage points) per window; they are shown, never tuned to. The paper's "
         "FLDCRF-(mtn+spa) and LSTM-(mtn+spa) need the road mask of JAAD's videos, which are "
@@ -186,7 +261,8 @@ def named_sequences(prep, scored: dict) -> list[str]:
     return [
         "### The sequences the paper names", "",
         "The paper's failed cases, by its JAAD 1.0 ids (mapped to JAAD 2.0 tracks in "
-        "`../shared/docs/paper-results.md`); history / future = seconds of the "
+        "[docs/paper-results.md](../../docs/paper-results.md)); history / future = seconds "
+        "of the "
         "sequence before / after the event (the track has at least "
         f"{rules.MIN_HISTORY / rules.TARGET_FPS:.1f} s more before the sequence's first "
         "frame, used by the motion window"
@@ -207,8 +283,8 @@ def ego_labels(prep) -> list[str]:
                 "velocity": "decelerating / accelerating take the clip's nearest stopped / "
                             "moving_slow / moving_fast label, which may be a later frame",
                 "actions": "the actions themselves"}.get(EGO_ENCODING, EGO_ENCODING)
-             + "; reports/jaad/context_design.md), and the sequences per JAAD "
-             "`motion_direction`:", "",
+             + "; [context_design.md](studies/context_design.md)), and the sequences per "
+             "JAAD `motion_direction`:", "",
              "| type | " + " | ".join(f"{k} (annotated)" for k in EGO_ACTION_LABELS) + " | "
              + " | ".join(EGO_LABELS) + " | motion_direction |",
              "|" + "---|" * (len(EGO_ACTION_LABELS) + len(EGO_LABELS) + 2)]
@@ -233,16 +309,19 @@ def motion_features(prep) -> list[str]:
         "## Motion features", "",
         f"The JAAD systems use motion features `method=\"{MOTION_METHOD}\", "
         f"orientation=\"{MOTION_ORIENTATION}\"` of `pystanfldcrf.features` ("
-        + ("lateral displacement with the depth scale from the box's own height "
-           "change, in body heights" if MOTION_METHOD == "scaled" else
-           f"lateral displacement `{MOTION_METHOD}`")
+        + {"scaled": "lateral displacement with the depth scale from the box's own height "
+                     "change, in body heights",
+           "paper": "the paper's appendix-B construction: lateral pixel displacement of 9 "
+                    "box points, degree-2 fit over 10 frames",
+           "pinhole": "lateral displacement through the approximate pinhole camera"
+           }.get(MOTION_METHOD, f"lateral displacement `{MOTION_METHOD}`")
         + (", oriented along the pedestrian's current heading"
            if MOTION_ORIENTATION == "heading" else ", signed") + ") and FLDCRF "
         f"with prior variance {JAAD_TRANSITION_SIGMA2:g} on the transition weights "
-        "(1.0 on the others), both chosen on the inner cross-validation of the outer "
-        "training parts, over the paper's appendix-B construction (`method=\"paper\"`, "
-        "kept in the library) and the library's prior, because those follow the age "
-        "of the track rather than the pedestrian: see [diagnostics.md](diagnostics.md).",
+        "(1.0 on the others). This design, and every choice below, was chosen by the "
+        "paper's criterion, the mean inner-validation mt, among the variants the "
+        "selection studies measured (outer test parts not used): "
+        "[studies/design_by_mt.md](studies/design_by_mt.md).",
         "",
         *([("Lateral speeds (beyond the paper): every system with mtn also gets the 9 "
              "|a0| (`mtn_speed_*`, feature group `spd`): a linear potential on the signed "
@@ -253,8 +332,8 @@ def motion_features(prep) -> list[str]:
             "`pystanfldcrf.features.box_shape`): the mean frame-to-frame change of the "
             "observed box's aspect ratio over the last 10 frames. A walking pedestrian's "
             "legs open and close, so its box changes shape even where it barely moves "
-            "sideways in the image (far away, or early in its track); chosen on the inner "
-            "CV of six draws: [shape_pooled.md](shape_pooled.md)."), ""] if BOX_SHAPE else []),
+            "sideways in the image (far away, or early in its track); the evidence: "
+            "[shape_pooled.md](studies/shape_pooled.md)."), ""] if BOX_SHAPE else []),
         *([("Online from the track's start: every system (FLDCRF and LSTM) filters from "
              "the track's first sampled frame. The frames before a sequence are its "
              "history (`CVData.history`): filtered through, neither scored nor trained "
@@ -262,19 +341,19 @@ def motion_features(prep) -> list[str]:
              "as an online system that has followed the pedestrian since it appeared, not "
              "a cold start at the sequence's first frame."), ""]
           if FILTER_FROM == "track" else []),
-        f"FLDCRF training sequences weighted `{JAAD_SEQUENCE_WEIGHTS}` (beyond the paper's "
-        "likelihood, in which every frame counts once; the LSTM takes one Adam step per "
-        "sequence on that sequence's mean frame loss, so its updates already weigh every "
-        "sequence the same): "
-        + ({"patterns": "every group of sequences with the same first and last label (the "
+        ("FLDCRF training sequences weighted `frames`: the paper's likelihood, in which "
+         "every frame counts once." if JAAD_SEQUENCE_WEIGHTS == "frames" else
+         f"FLDCRF training sequences weighted `{JAAD_SEQUENCE_WEIGHTS}` (beyond the paper's "
+         "likelihood, in which every frame counts once; the LSTM takes one Adam step per "
+         "sequence on that sequence's mean frame loss, so its updates already weigh every "
+         "sequence the same): "
+         + {"patterns": "every group of sequences with the same first and last label (the "
                         "four types) weighs the same in total, each sequence equally within "
                         "its group",
             "sequences": "every sequence weighs the same in total (sequence n's frames weigh "
                          "mean(T) / T_n each), so long crossing segments do not outweigh "
                          "short standing ones"}.get(JAAD_SEQUENCE_WEIGHTS,
-                                                    "see `FLDCRFFamily`"))
-        + "; chosen with the lateral speeds, the filter start and the transition prior on "
-        "the inner cross-validation: see [training_design.md](training_design.md).",
+                                                    "see `FLDCRFFamily`") + "."),
         "",
         *([("Vehicle context read online: JAAD labels most frames of the tracks "
             "`decelerating` or `accelerating`, and the paper's ego velocity is one of "
@@ -282,9 +361,8 @@ def motion_features(prep) -> list[str]:
             "last speed label at or before it (`EGO_ENCODING = \"previous\"`); the design "
             "before took the nearest one, which for 10 % of the frames (25-28 % at track "
             "ages 40-59) was a later frame's: the context read where the car would be. "
-            "Chosen on the inner cross-validation among the online-valid encodings: see "
-            "[context_design.md](context_design.md) and "
-            "[context_by_age.md](context_by_age.md)."), ""]
+            "The vehicle context by track age: "
+            "[context_by_age.md](studies/context_by_age.md)."), ""]
           if EGO_ENCODING == "previous" else []),
         *([("Occluded frames read online: JAAD marks a pedestrian fully occluded (or gives "
             f"no box) in {100 * hidden / max(frames, 1):.1f} % of this draw's sequence frames. "
@@ -293,8 +371,7 @@ def motion_features(prep) -> list[str]:
             "into the gap, then that box held (`GAP_FILL = \"predict\"`); the design "
             "before interpolated between the boxes around the gap, which reads the frame "
             "where the pedestrian reappears: the motion and depth columns of a gap frame "
-            "said where the pedestrian would be. Chosen on the inner cross-validation among "
-            "the online fills: see [gaps_design.md](gaps_design.md)."), ""]
+            "said where the pedestrian would be."), ""]
           if GAP_FILL == "predict" else []),
         *([(f"Tracks start at the first sighting: {prep.late_tracks} of the {prep.n_tracks} "
             "behaviour tracks begin with annotated frames marked fully occluded. "
@@ -384,8 +461,8 @@ def track_age(prep, scored: dict) -> list[str]:
              f"bins with at least {AGE_MIN_FRAMES} frames; its interval: 2.5 and 97.5 "
              "percentiles of the spread over 2000 draws of the type's sequences with "
              "replacement (how much the draw of sequences alone moves it). The same design "
-             "on other draws of sequences and folds: [replication.md](replication.md); the "
-             "vehicle context by track age: [context_by_age.md](context_by_age.md).", "",
+             "on other draws of sequences and folds: [replication.md](studies/replication.md); the "
+             "vehicle context by track age: [context_by_age.md](studies/context_by_age.md).", "",
              "![accuracy by track age](accuracy_by_track_age.png)", "", *AGE_HEADER]
     starts = {x.id: int(x.start) for x in prep.sequences}
     ages = {name: track_age_accuracy(sc, starts) for name, sc in scored.items()}
@@ -407,7 +484,7 @@ def lean_rows(ages: dict[str, dict]) -> list[str]:
              "rises with age is the frames telling more (a nearer pedestrian, a longer "
              "history, the context of a car that has come close). The bound of 20 points "
              "needs both flat. What re-thresholding each age bin could do at best: "
-             "[age_bound.md](age_bound.md).", ""]
+             "[age_bound.md](studies/age_bound.md).", ""]
     return lines + lean_table(ages)
 
 

@@ -110,6 +110,23 @@ def score(seqs, plan, design: dict, tables: dict, jobs: int) -> dict:
             "balanced": float(np.mean(bal)), "n_features": len(X[0][0])}
 
 
+def constant_references(seqs, plan) -> dict[str, float]:
+    """Mean inner mt of the constant predictors on the same inner-validation pools (no fit:
+    what the metric gives a predictor that ignores the frames)."""
+    from pystanfldcrf.evaluation import CROSSING, NOT_CROSSING, constant_predictor
+
+    out = {}
+    for name, cls in (("always crossing", CROSSING), ("always not-crossing", NOT_CROSSING)):
+        mts = []
+        for fold in plan:
+            idx = [i for _, va in fold.inner for i in va]
+            zeros = jd.scored_of([seqs[i] for i in idx],
+                                 [np.zeros((seqs[i].n_frames, 2)) for i in idx])
+            mts.append(mt_components(aligned_table(constant_predictor(zeros, cls)))["mt"])
+        out[name] = float(np.mean(mts))
+    return out
+
+
 def _cell(v) -> str:
     if isinstance(v, tuple):
         return " + ".join(v) if v else "none"
@@ -123,12 +140,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jaad", default=None, help="JAAD folder (default: as reproduce jaad)")
     ap.add_argument("--jobs", type=int, default=1, help="parallel fits (default 1)")
     ap.add_argument("--out", type=Path, default=Path("reports/jaad/studies/design_by_mt.md"))
+    ap.add_argument("--page-only", action="store_true",
+                    help="no fitting: rewrite the page from its .json (with the constant "
+                         "predictors' references)")
     args = ap.parse_args(argv)
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     t_start = time.perf_counter()
     prep = jp.prepare_sequences(args.jaad, "paper", False, 0)
     seqs = prep.sequences
     plan = nested_folds([s.video for s in seqs], [s.type for s in seqs], 5, 4, 0)
+    if args.page_only:
+        doc = json.loads(args.out.with_suffix(".json").read_text())
+        doc["references"] = constant_references(seqs, plan)
+        atomic.write_text(args.out.with_suffix(".json"), json.dumps(doc, indent=1))
+        atomic.write_text(args.out, "\n".join(page(doc)) + "\n")
+        return 0
     design = dict(PRESENT)
     tables: dict = {}
     rounds = []
@@ -153,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     doc = {"command": "python -m pystanfldcrf.experiments.jaad.studies.design_by_mt --jobs 2",
            "machine": machine_description(), "minutes": round(wall / 60, 1),
            "present": {k: _cell(v) for k, v in PRESENT.items()},
-           "chosen": {k: _cell(v) for k, v in design.items()}, "rounds": rounds}
+           "chosen": {k: _cell(v) for k, v in design.items()}, "rounds": rounds,
+           "references": constant_references(seqs, plan)}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     for r in doc["rounds"]:
         for row in r["rows"]:
@@ -181,6 +208,16 @@ def page(doc: dict) -> list[str]:
             lines.append("| " + " | ".join(row["values"]) + f"{mark} | {row['mt']:.4f} | "
                          f"{row['balanced']:.1f} |")
         lines.append("")
+    refs = doc.get("references", {})
+    if refs:
+        lines += ["References (no fit, the same inner-validation pools): "
+                  + "; ".join(f"{k}: mt {v:.4f}" for k, v in refs.items())
+                  + ". mt = accuracy + mean probability of the appropriate class - its "
+                  "spread, over 1.33 s before to 1 s after the event; on these sequences "
+                  "most frames of that window are crossing frames, so a predictor that "
+                  "always says crossing scores high. Choosing by mt, as the paper does, "
+                  "favours designs that lean towards crossing; the report's balanced "
+                  "accuracy and per-type tables show the cost.", ""]
     lines += ["The paper's mean inner-validation mt on JAAD: FLDCRF 1.3640, LDCRF 1.3627 "
               "([paper-results.md](../../../docs/paper-results.md)); ours above is FLDCRF 1/1's "
               "(the rounds' probe), not the selected setting's."]
