@@ -68,3 +68,25 @@ def test_relative_links_resolve(path):
         elif ROOT not in resolved.parents and resolved != ROOT:
             broken.append(f"{target} (outside the repository)")
     assert not broken, f"{path.relative_to(ROOT)}: {broken}"
+
+
+def test_jaad_report_folder_holds_only_the_report_and_its_studies():
+    top = ROOT / "reports" / "jaad"
+    allowed_files = {"README.md", "NOTES.md", "results.json"}
+    for p in top.iterdir():
+        if p.is_dir():
+            assert p.name in {"systems", "studies"}, p
+        else:
+            assert p.name in allowed_files or p.suffix == ".png", p
+    assert len((top / "NOTES.md").read_text()) <= 12_000
+    index = (top / "studies" / "README.md").read_text()
+    pages = sorted(p.name for p in (top / "studies").glob("*.md") if p.name != "README.md")
+    missing = [p for p in pages if f"]({p})" not in index]
+    assert not missing, f"studies/README.md does not list {missing}"
+
+
+def test_notes_carry_no_history_labels():
+    text = (ROOT / "reports" / "jaad" / "NOTES.md").read_text().lower()
+    ordinals = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth")
+    labels = [f"{o} {w}" for o in ordinals for w in ("selection", "design", "round")]
+    assert not [lab for lab in labels if lab in text]

@@ -2,7 +2,7 @@
 
 Run:  .venv/bin/python -m pystanfldcrf.experiments.jaad.studies.age_bound [--jaad PATH]
           [--report reports/jaad] [--records .cache/jaad_replication]
-          [--out reports/jaad/age_bound.md]
+          [--out reports/jaad/studies/age_bound.md]
 
 No fitting, nothing chosen: it reads the committed report's records (``--report``/systems),
 its replication summary (``--report``/replication.json) and, where present, the
@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--records", type=Path, default=Path(".cache/jaad_replication"),
                     help="the replication's records "
                          "(pystanfldcrf.experiments.jaad.studies.replication --records)")
-    ap.add_argument("--out", type=Path, default=Path("reports/jaad/age_bound.md"))
+    ap.add_argument("--out", type=Path, default=Path("reports/jaad/studies/age_bound.md"))
     args = ap.parse_args(argv)
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     t0 = time.perf_counter()

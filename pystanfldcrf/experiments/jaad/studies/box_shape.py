@@ -1,7 +1,7 @@
 """Whether the box's change of shape with the gait joins the JAAD motion columns (six draws).
 
 Run:  .venv/bin/python -m pystanfldcrf.experiments.jaad.studies.box_shape [--seeds 0,1,2,3,4,5]
-          [--jobs 2] [--out reports/jaad/shape_pooled.md]
+          [--jobs 2] [--out reports/jaad/studies/shape_pooled.md]
 
 The seventh selection (reports/jaad/NOTES.md). Why, said as it happened: cause 10 and
 cause 11 had found that a far pedestrian's frame, early in its track, barely tells walking
@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     variants = {name: partial(shape_columns, shape=cols) for name, cols in VARIANTS.items()}
     return jpc.round_main(argv, __doc__, "pystanfldcrf.experiments.jaad.studies.box_shape",
                           "JAAD: the box's change of shape with the gait, on the inner CV of "
-                          "several draws", "reports/jaad/shape_pooled.md", variants, None,
+                          "several draws", "reports/jaad/studies/shape_pooled.md", variants, None,
                           preamble=lambda args: evidence_lines(evidence_frames(args.jaad)))
 
 

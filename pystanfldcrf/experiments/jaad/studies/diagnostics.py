@@ -1,7 +1,7 @@
 """Why the JAAD systems score as they do, and which motion features the systems use.
 
 Run:  .venv/bin/python -m pystanfldcrf.experiments.jaad.studies.diagnostics [--jaad PATH]
-          [--setting 1/1] [--jobs N] [--out reports/jaad/diagnostics.md]
+          [--setting 1/1] [--jobs N] [--out reports/jaad/studies/diagnostics.md]
 
 Not the protocol: one fixed FLDCRF setting (default 1/1, the one the nested CV selects in
 nearly every fold) on the sequences and folds of `pystanfldcrf reproduce jaad` (paper
@@ -39,7 +39,7 @@ Three measurements:
    accuracies of the paper's construction and of the chosen one, beside the constant
    predictors and the training-label oracle.
 
-``--training`` (report: reports/jaad/training_design.md) is a later, separate selection on
+``--training`` (report: reports/jaad/studies/training_design.md) is a later, separate selection on
 the inner CV only, for the systems' chosen features, over four choices: the motion columns
 (the 27 signed ones, or with the 9 lateral speeds |a0| added, ``spd``); where the online
 filter starts (``sequence``: cold, at the sequence's first frame; ``track``: at the track's
@@ -60,15 +60,15 @@ age table then showed the remaining drift in a track's first frames; the lateral
 the track start were added and the rule above set after inner-CV probe runs of this grid
 had been seen (the report also names what the first rule would choose on it).
 
-``--context`` (report: reports/jaad/context_design.md) is the fourth selection, inner CV
+``--context`` (report: reports/jaad/studies/context_design.md) is the fourth selection, inner CV
 only: how the ``veh`` columns read JAAD's ego labels (``velocity``: an acceleration frame
 takes the clip's nearest speed label, which may be a later frame - the reference, not
 eligible; ``actions``: the five actions one-hot; ``previous``: the clip's last speed label
 at or before the frame), with and without ``ego_dep``, by the ``--training`` rule.
-``--context-drift`` (reports/jaad/context_by_age.md) measures the context columns by track
+``--context-drift`` (reports/jaad/studies/context_by_age.md) measures the context columns by track
 age without fitting. The first three selections' reports were made with ``velocity``.
 
-``--gaps`` (report: reports/jaad/gaps_design.md) is the fifth selection, inner CV only: how
+``--gaps`` (report: reports/jaad/studies/gaps_design.md) is the fifth selection, inner CV only: how
 the boxes of fully occluded or missing frames are filled (``interpolate`` between the boxes
 around the gap - it reads the frame where the pedestrian reappears: the reference, not
 eligible; ``predict``: the Kalman filter's constant-velocity prediction; ``hold``: the last
@@ -349,8 +349,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--setting", default="1/1", help="FLDCRF layers/states (default 1/1)")
     ap.add_argument("--jobs", type=int, default=1, help="parallel fits (default 1)")
     ap.add_argument("--out", type=Path, default=None,
-                    help="report file (default: reports/jaad/ + diagnostics.md, or the mode's "
-                         "own: training_design.md, dynamics.md, drift_by_age.md, "
+                    help="report file (default: reports/jaad/studies/ + diagnostics.md, or "
+                         "the mode's own: training_design.md, dynamics.md, drift_by_age.md, "
                          "context_design.md, "
                          "context_by_age.md)")
     for mode, text in MODE_HELP.items():
@@ -365,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.out is None:   # each mode its own report, so none overwrites diagnostics.md
         mode = next((m for m in MODE_REPORTS if getattr(args, m)), None)
-        args.out = Path("reports/jaad") / MODE_REPORTS.get(mode, "diagnostics.md")
+        args.out = Path("reports/jaad/studies") / MODE_REPORTS.get(mode, "diagnostics.md")
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     layers, states = (int(v) for v in args.setting.split("/"))
     t_start = time.perf_counter()
@@ -616,7 +616,7 @@ def dynamics(args, seqs, plan, layers, states) -> int:
               "the input, and on JAAD every sequence starts near its track's start. Here "
               f"P(crossing) changes by {p[90, crossing] - p[0, crossing]:+.2f} over the "
               "first 90 frames of a cold start (with the paper's frame weights and prior 0.1: "
-              "0.34 -> 0.79, reports/jaad/training_design.md). The systems filter from the "
+              "0.34 -> 0.79, reports/jaad/studies/training_design.md). The systems filter from the "
               "track's first frame (`jaad.features.FILTER_FROM`), so a sequence's first "
               "scored frame is not the filter's first frame.", ""]
     write_report(args.out, lines)

@@ -1,7 +1,7 @@
 """How much a frame tells: JAAD's walking / standing evidence by pedestrian size and track age.
 
 Run:  .venv/bin/python -m pystanfldcrf.experiments.jaad.studies.evidence [--jaad PATH]
-          [--report reports/jaad] [--out reports/jaad/evidence_by_size.md]
+          [--report reports/jaad] [--out reports/jaad/studies/evidence_by_size.md]
 
 No fitting, nothing chosen. The committed report's FLDCRF systems grow more accurate on
 crossing and standing pedestrians as a track ages. Two explanations are confounded,
@@ -256,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = study_parser(__doc__)
     ap.add_argument("--report", type=Path, default=Path("reports/jaad"),
                     help="folder of the committed report's systems/ records")
-    ap.add_argument("--out", type=Path, default=Path("reports/jaad/evidence_by_size.md"))
+    ap.add_argument("--out", type=Path, default=Path("reports/jaad/studies/evidence_by_size.md"))
     args = ap.parse_args(argv)
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     t0 = time.perf_counter()

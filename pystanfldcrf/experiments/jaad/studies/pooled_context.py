@@ -1,7 +1,7 @@
 """Which vehicle-context columns, on the inner cross-validation of several draws at once.
 
 Run:  .venv/bin/python -m pystanfldcrf.experiments.jaad.studies.pooled_context
-          [--seeds 0,1,2,3,4,5] [--jobs 2] [--out reports/jaad/context_pooled.md]
+          [--seeds 0,1,2,3,4,5] [--jobs 2] [--out reports/jaad/studies/context_pooled.md]
 
 The five earlier selections (reports/jaad/NOTES.md) each ran on the inner CV of one draw
 (seed 0), where a track-age spread of 15 standing sequences moves by tens of points from
@@ -170,7 +170,7 @@ def round_main(argv: list[str] | None, doc: str, module: str, title: str, defaul
 def main(argv: list[str] | None = None) -> int:
     return round_main(argv, __doc__, "pystanfldcrf.experiments.jaad.studies.pooled_context",
                       "JAAD: the vehicle-context columns on the inner CV of several draws",
-                      "reports/jaad/context_pooled.md", None, REFERENCE)
+                      "reports/jaad/studies/context_pooled.md", None, REFERENCE)
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 Run:  .venv/bin/python -m pystanfldcrf.experiments.jaad.studies.replication
           [--seeds 0,1,2,3,4,5] [--all] [--static] [--jobs 2]
-          [--out reports/jaad/replication.md]
+          [--out reports/jaad/studies/replication.md]
 
 The committed report (``pystanfldcrf reproduce jaad``, seed 0) is one draw of the paper's
 120 sequences (the five sequences the paper names always in it, the rest drawn by the
@@ -343,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--all", action="store_true", help="also every eligible sequence, seed 0")
     ap.add_argument("--jobs", type=int, default=1, help="parallel fits (default 1)")
     ap.add_argument("--records", type=Path, default=Path(".cache/jaad_replication"))
-    ap.add_argument("--out", type=Path, default=Path("reports/jaad/replication.md"))
+    ap.add_argument("--out", type=Path, default=Path("reports/jaad/studies/replication.md"))
     ap.add_argument("--static", action="store_true",
                     help="also FLDCRF-(mtn+veh+sta) on the paper draws (beyond the paper)")
     ap.add_argument("--quick", action="store_true",
