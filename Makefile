@@ -14,7 +14,9 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[$(EXTRAS)]"
+	@# setuptools reports every editable install of a package-dir layout with an
+	@# "Editable installation" note (information only); the filter keeps the install quiet.
+	PYTHONWARNINGS="ignore:Editable installation" $(PY) -m pip install -q -e ".[$(EXTRAS)]"
 	touch $(STAMP)
 
 # The README's main job.

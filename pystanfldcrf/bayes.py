@@ -222,11 +222,14 @@ def fit_posterior(est: Any, model: Any, data: dict[str, Any], chains: int = 4,
              for _ in range(int(chains))]
     stan_seed = int(rng.integers(1, 2**31 - 1))
     t0 = time.perf_counter()
-    fit = model.sample(data=data, chains=int(chains), iter_warmup=int(iter_warmup),
-                       iter_sampling=int(iter_sampling), thin=int(thin), seed=stan_seed,
-                       inits=inits, adapt_delta=float(adapt_delta),
-                       max_treedepth=int(max_treedepth), show_progress=False, metric=metric,
-                       parallel_chains=parallel_chains or min(int(chains), 2))
+    from pystanfldcrf.toolchain import quiet_cmdstanpy
+
+    with quiet_cmdstanpy():
+        fit = model.sample(data=data, chains=int(chains), iter_warmup=int(iter_warmup),
+                           iter_sampling=int(iter_sampling), thin=int(thin), seed=stan_seed,
+                           inits=inits, adapt_delta=float(adapt_delta),
+                           max_treedepth=int(max_treedepth), show_progress=False,
+                           metric=metric, parallel_chains=parallel_chains or min(int(chains), 2))
     seconds = time.perf_counter() - t0
     idata = az.from_cmdstanpy(posterior=fit)
     diag = diagnostics(idata)

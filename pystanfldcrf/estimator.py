@@ -542,9 +542,12 @@ class FLDCRFEstimator:
         if self.tol_rel_obj is not None:
             kwargs["tol_rel_obj"] = float(self.tol_rel_obj)
         t0 = time.perf_counter()
-        fit = model.optimize(data=data, inits=init, seed=seed, algorithm=self.algorithm,
-                             iter=int(self.max_iter), jacobian=False, sig_figs=17,
-                             require_converged=False, **kwargs)
+        from pystanfldcrf.toolchain import quiet_cmdstanpy
+
+        with quiet_cmdstanpy():
+            fit = model.optimize(data=data, inits=init, seed=seed, algorithm=self.algorithm,
+                                 iter=int(self.max_iter), jacobian=False, sig_figs=17,
+                                 require_converged=False, **kwargs)
         seconds = time.perf_counter() - t0
         converged, reason, n_iter, n_evals = termination(fit.runset.stdout_files[0])
         vectors, objective = optimum(fit)

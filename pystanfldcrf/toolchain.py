@@ -69,7 +69,9 @@ __all__ = [
     "cpu_identity",
     "find_program",
     "info",
+    "pending_builds",
     "portable",
+    "quiet_cmdstanpy",
     "stan_dir",
     "user_header_of",
 ]
@@ -644,6 +646,41 @@ def build_cmdstan(stan_file: str | os.PathLike[str], *, force: bool = False,
     return _compiled(path, exe, final / path.name, start)
 
 
+@contextlib.contextmanager
+def quiet_cmdstanpy() -> Iterator[None]:
+    """Hold back cmdstanpy's INFO lines (its CmdStan search, version checks and "Chain [1]
+    start/done processing", several per fit) during a library call: its logger is raised
+    to WARNING for the call, so its warnings and errors still show. With pystanfldcrf's
+    own logger at DEBUG (``pystanfldcrf -vv``) nothing is held back."""
+    logger = logging.getLogger("cmdstanpy")
+    if logger.level >= logging.WARNING or log.isEnabledFor(logging.DEBUG):
+        yield
+        return
+    old = logger.level
+    logger.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        logger.setLevel(old)
+
+
+def pending_builds(stan_files: list[str | os.PathLike[str]]) -> list[Path]:
+    """The programs of ``stan_files`` (no includes, default threads) that :func:`build`
+    would still have to compile: none are cached yet. Empty with a real CmdStan (whose
+    builds cmdstanpy manages) or without httpstan."""
+    if _real_cmdstan() is not None or importlib.util.find_spec("httpstan") is None:
+        return []
+    out = []
+    for f in stan_files:
+        path = _check_stan_file(f)
+        header = user_header_of(path, None)
+        includes = _included_files(path, []) + ([header] if header is not None else [])
+        final = cache_dir() / "models" / f"{path.stem}-{_build_key(path, includes, False)}"
+        if not (final / path.stem).exists():
+            out.append(path)
+    return out
+
+
 def compile(stan_file: str | os.PathLike[str], *, force: bool = False,  # noqa: A001
             include_paths: list[str | os.PathLike[str]] | None = None,
             threads: bool = False,
@@ -684,6 +721,14 @@ def compile(stan_file: str | os.PathLike[str], *, force: bool = False,  # noqa: 
     RuntimeError
         When httpstan (the offline toolchain) is not installed.
     """
+    with quiet_cmdstanpy():
+        return _compile(stan_file, force=force, include_paths=include_paths,
+                        threads=threads, user_header=user_header)
+
+
+def _compile(stan_file: str | os.PathLike[str], *, force: bool,
+             include_paths: list[str | os.PathLike[str]] | None, threads: bool,
+             user_header: str | os.PathLike[str] | None) -> cmdstanpy.CmdStanModel:
     if _real_cmdstan() is not None:
         result = build_cmdstan(stan_file, force=force, include_paths=include_paths,
                                threads=threads, user_header=user_header)

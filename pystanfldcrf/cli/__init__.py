@@ -52,6 +52,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        from ._programs import ensure_programs, needs_fldcrf
+
+        if needs_fldcrf(args):
+            ensure_programs()
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
