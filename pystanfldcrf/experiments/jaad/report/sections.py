@@ -12,17 +12,8 @@ from pystanfldcrf.evaluation.labels import SEQUENCE_TYPES
 from pystanfldcrf.evaluation.metrics import WINDOWS, balanced_accuracy, lead_time
 from pystanfldcrf.evaluation.results import system_name
 
+from .. import features as jf
 from .. import rules
-from ..features import (
-    BOX_SHAPE,
-    EGO_DEPTH,
-    EGO_ENCODING,
-    FILTER_FROM,
-    GAP_FILL,
-    LATERAL_SPEEDS,
-    MOTION_METHOD,
-    MOTION_ORIENTATION,
-)
 from ..protocol import (
     DESIGN_SEED,
     JAAD_SEQUENCE_WEIGHTS,
@@ -165,9 +156,9 @@ def title(prep, protocol: dict, systems: dict, wall_seconds: float,
         "'Selected settings and times').", "",
         "Systems are built from JAAD's annotated boxes, ego-vehicle actions and traffic "
         "annotations only (no video). Feature sets: mtn (27 motion features"
-        + (" + 9 lateral speeds" if LATERAL_SPEEDS else "")
-        + (f" + box shape {', '.join(BOX_SHAPE)}" if BOX_SHAPE else "") + "), mtn+veh "
-        + ("(+ ego depth and ego velocity" if EGO_DEPTH else "(+ ego velocity")
+        + (" + 9 lateral speeds" if jf.LATERAL_SPEEDS else "")
+        + (f" + box shape {', '.join(jf.BOX_SHAPE)}" if jf.BOX_SHAPE else "") + "), mtn+veh "
+        + ("(+ ego depth and ego velocity" if jf.EGO_DEPTH else "(+ ego velocity")
         + ", the paper's final JAAD system), mtn+veh+sta (beyond "
         "the paper: + static traffic context). Systems in this report: "
         + ", ".join(systems) + ".", "",
@@ -228,7 +219,7 @@ def sequence_rules() -> list[str]:
         + ("a track starts at its first observed frame (box not fully occluded) and ends "
            "at its last annotated one; " if rules.TRACK_START == "observed" else "")
         + "gaps and fully occluded frames are unobserved "
-        f"(their boxes filled by the feature code: `GAP_FILL = \"{GAP_FILL}\"`, below);",
+        f"(their boxes filled by the feature code: `GAP_FILL = \"{jf.GAP_FILL}\"`, below);",
         f"- flicker smoothing: tag runs shorter than {rules.MIN_RUN_S} s are absorbed "
         "into the preceding run;",
         "- types by the lateral motion states (JAAD's `action` walking / standing runs) "
@@ -266,7 +257,7 @@ def named_sequences(prep, scored: dict) -> list[str]:
         "sequence before / after the event (the track has at least "
         f"{rules.MIN_HISTORY / rules.TARGET_FPS:.1f} s more before the sequence's first "
         "frame, used by the motion window"
-        + (" and filtered through by the online predictors" if FILTER_FROM == "track"
+        + (" and filtered through by the online predictors" if jf.FILTER_FROM == "track"
            else "") + "); ours = outer-test accuracy of that "
         "sequence in the window (filtered probabilities).", "",
         *named_rows(prep, scored), ""]
@@ -276,13 +267,13 @@ def ego_labels(prep) -> list[str]:
     """Share of the ego-velocity labels and the motion directions, per type."""
     lines = ["### Ego-vehicle labels and motion direction per type", "",
              "Share of the frames (%) with each JAAD ego-vehicle action as annotated, then "
-             f"with each speed label as the systems see it (`{EGO_ENCODING}`: "
+             f"with each speed label as the systems see it (`{jf.EGO_ENCODING}`: "
              + {"previous": "decelerating / accelerating take the clip's last stopped / "
                             "moving_slow / moving_fast label at or before the frame, None "
                             "before the clip's first",
                 "velocity": "decelerating / accelerating take the clip's nearest stopped / "
                             "moving_slow / moving_fast label, which may be a later frame",
-                "actions": "the actions themselves"}.get(EGO_ENCODING, EGO_ENCODING)
+                "actions": "the actions themselves"}.get(jf.EGO_ENCODING, jf.EGO_ENCODING)
              + "; [context_design.md](studies/context_design.md)), and the sequences per "
              "JAAD `motion_direction`:", "",
              "| type | " + " | ".join(f"{k} (annotated)" for k in EGO_ACTION_LABELS) + " | "
@@ -307,16 +298,16 @@ def motion_features(prep) -> list[str]:
     hidden = sum(int((~s.track_observed[s.start:s.stop]).sum()) for s in prep.sequences)
     return [
         "## Motion features", "",
-        f"The JAAD systems use motion features `method=\"{MOTION_METHOD}\", "
-        f"orientation=\"{MOTION_ORIENTATION}\"` of `pystanfldcrf.features` ("
+        f"The JAAD systems use motion features `method=\"{jf.MOTION_METHOD}\", "
+        f"orientation=\"{jf.MOTION_ORIENTATION}\"` of `pystanfldcrf.features` ("
         + {"scaled": "lateral displacement with the depth scale from the box's own height "
                      "change, in body heights",
            "paper": "the paper's appendix-B construction: lateral pixel displacement of 9 "
                     "box points, degree-2 fit over 10 frames",
            "pinhole": "lateral displacement through the approximate pinhole camera"
-           }.get(MOTION_METHOD, f"lateral displacement `{MOTION_METHOD}`")
+           }.get(jf.MOTION_METHOD, f"lateral displacement `{jf.MOTION_METHOD}`")
         + (", oriented along the pedestrian's current heading"
-           if MOTION_ORIENTATION == "heading" else ", signed") + ") and FLDCRF "
+           if jf.MOTION_ORIENTATION == "heading" else ", signed") + ") and FLDCRF "
         f"with prior variance {JAAD_TRANSITION_SIGMA2:g} on the transition weights "
         "(1.0 on the others). This design, and every choice below, was chosen by the "
         "paper's criterion, the mean inner-validation mt, among the variants the "
@@ -326,21 +317,21 @@ def motion_features(prep) -> list[str]:
         *([("Lateral speeds (beyond the paper): every system with mtn also gets the 9 "
              "|a0| (`mtn_speed_*`, feature group `spd`): a linear potential on the signed "
              "a0 reads walking left and walking right as opposite evidence, on |a0| both "
-             "read as walking."), ""] if LATERAL_SPEEDS else []),
+             "read as walking."), ""] if jf.LATERAL_SPEEDS else []),
         *([("Box shape (beyond the paper): every system with mtn also gets "
-            + ", ".join(f"`{c}`" for c in BOX_SHAPE) + " (feature group `shp`, "
+            + ", ".join(f"`{c}`" for c in jf.BOX_SHAPE) + " (feature group `shp`, "
             "`pystanfldcrf.features.box_shape`): the mean frame-to-frame change of the "
             "observed box's aspect ratio over the last 10 frames. A walking pedestrian's "
             "legs open and close, so its box changes shape even where it barely moves "
             "sideways in the image (far away, or early in its track); the evidence: "
-            "[shape_pooled.md](studies/shape_pooled.md)."), ""] if BOX_SHAPE else []),
+            "[shape_pooled.md](studies/shape_pooled.md)."), ""] if jf.BOX_SHAPE else []),
         *([("Online from the track's start: every system (FLDCRF and LSTM) filters from "
              "the track's first sampled frame. The frames before a sequence are its "
              "history (`CVData.history`): filtered through, neither scored nor trained "
              "on, so a scored frame gets P(y_t | x_1..t) with x_1 the track's first frame, "
              "as an online system that has followed the pedestrian since it appeared, not "
              "a cold start at the sequence's first frame."), ""]
-          if FILTER_FROM == "track" else []),
+          if jf.FILTER_FROM == "track" else []),
         ("FLDCRF training sequences weighted `frames`: the paper's likelihood, in which "
          "every frame counts once." if JAAD_SEQUENCE_WEIGHTS == "frames" else
          f"FLDCRF training sequences weighted `{JAAD_SEQUENCE_WEIGHTS}` (beyond the paper's "
@@ -363,7 +354,7 @@ def motion_features(prep) -> list[str]:
             "ages 40-59) was a later frame's: the context read where the car would be. "
             "The vehicle context by track age: "
             "[context_by_age.md](studies/context_by_age.md)."), ""]
-          if EGO_ENCODING == "previous" else []),
+          if jf.EGO_ENCODING == "previous" else []),
         *([("Occluded frames read online: JAAD marks a pedestrian fully occluded (or gives "
             f"no box) in {100 * hidden / max(frames, 1):.1f} % of this draw's sequence frames. "
             "The systems give such a "
@@ -372,7 +363,7 @@ def motion_features(prep) -> list[str]:
             "before interpolated between the boxes around the gap, which reads the frame "
             "where the pedestrian reappears: the motion and depth columns of a gap frame "
             "said where the pedestrian would be."), ""]
-          if GAP_FILL == "predict" else []),
+          if jf.GAP_FILL == "predict" else []),
         *([(f"Tracks start at the first sighting: {prep.late_tracks} of the {prep.n_tracks} "
             "behaviour tracks begin with annotated frames marked fully occluded. "
             "The rule before started a track at its first annotated frame, and the boxes "
