@@ -103,14 +103,33 @@ def check_sample_weight(sample_weight: Any, n_seq: int) -> np.ndarray:
     return w
 
 
+class FeatureScaleError(ValueError):
+    """A feature's values are too large to standardise in float64 (their squares
+    overflow); ``feature`` is its column index."""
+
+    def __init__(self, feature: int, largest: float):
+        self.feature = int(feature)
+        self.largest = float(largest)
+        super().__init__(f"feature {self.feature} holds values up to {self.largest:g}: too "
+                         "large to standardise in float64 (the variance overflows); rescale "
+                         "that feature")
+
+
 def weighted_standardization(sequences: list[np.ndarray], weights: np.ndarray
                              ) -> tuple[np.ndarray, np.ndarray]:
     """Mean and standard deviation of the frames, each frame weighted by its sequence's
-    weight (so a weight of 2 standardises like a duplicated sequence)."""
+    weight (so a weight of 2 standardises like a duplicated sequence). Raises
+    :class:`FeatureScaleError` for a feature whose spread overflows float64 (finite values
+    near +-1e308), which would otherwise be silently zeroed."""
     raw = np.concatenate(sequences)
     fw = np.repeat(weights, [len(s) for s in sequences])
-    mean = np.average(raw, axis=0, weights=fw)
-    scale = np.sqrt(np.average((raw - mean) ** 2, axis=0, weights=fw))
+    with np.errstate(over="ignore", invalid="ignore"):
+        mean = np.average(raw, axis=0, weights=fw)
+        scale = np.sqrt(np.average((raw - mean) ** 2, axis=0, weights=fw))
+    bad = np.flatnonzero(~(np.isfinite(mean) & np.isfinite(scale)))
+    if bad.size:
+        j = int(bad[0])
+        raise FeatureScaleError(j, float(np.max(np.abs(raw[:, j]))))
     return mean, np.where(scale > 0, scale, 1.0)
 
 

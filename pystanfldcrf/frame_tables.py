@@ -4,7 +4,7 @@ A table holds one row per frame of one or more pedestrian tracks:
 
 - a sequence id column (default ``seq``) and a frame column (default ``frame``, integer
   frame numbers; rows are sorted by frame within a sequence, duplicates are an error);
-- a label column (default ``label``, integer classes, e.g. 0 = not crossing, 1 =
+- a label column (default ``label``, integer or string classes, e.g. 0 = not crossing, 1 =
   crossing) for training and plain evaluation;
 - optional ``type`` (one of :data:`pystanfldcrf.evaluation.SEQUENCE_TYPES`) and
   ``event_frame`` (the frame number of the event, constant per sequence) columns for the
@@ -298,6 +298,26 @@ def _per_sequence(values: np.ndarray, starts: np.ndarray, stops: np.ndarray, ids
     return out
 
 
+def _labels(df: pd.DataFrame, columns: Columns, source: str) -> np.ndarray:
+    """The label column: int64 classes when it is numeric (integers), else its values as
+    string classes (e.g. ``cross`` / ``wait``), as ``FLDCRF.fit`` takes them."""
+    col = df[columns.label]
+    what = columns.describe("label")
+    number = pd.to_numeric(col, errors="coerce").notna()
+    text = col.notna() & ~number
+    if pd.api.types.is_numeric_dtype(col) or pd.api.types.is_bool_dtype(col) or not text.any():
+        return _numeric(df, columns.label, what, source, columns,
+                        integer=True).astype(np.int64)
+    if number.any():   # numbers and text: a typo in a numeric column, not class names
+        pos = int(np.flatnonzero(text.to_numpy())[0])
+        raise TableError(f"{source}: {what} is not numeric: {_where(df, pos, columns)} holds "
+                         f"{col.iloc[pos]!r} among numbers (class names must all be text)")
+    if col.isna().any():
+        pos = int(np.flatnonzero(col.isna().to_numpy())[0])
+        raise TableError(f"{source}: {what} is empty at {_where(df, pos, columns)}")
+    return col.astype(str).to_numpy(dtype=str)
+
+
 def to_sequences(df: pd.DataFrame, features: Sequence[str], columns: Columns = Columns(), *,
                  labels: str = "optional", events: str = "auto", source: str = "table"
                  ) -> SequenceTable:
@@ -356,8 +376,7 @@ def to_sequences(df: pd.DataFrame, features: Sequence[str], columns: Columns = C
                         frames=[frame_sorted[a:b] for a, b in zip(starts, stops, strict=True)],
                         X=[feats[a:b] for a, b in zip(starts, stops, strict=True)])
     if use_labels:
-        lab = _numeric(df, columns.label, columns.describe("label"), source, columns,
-                       integer=True)[order].astype(np.int64)
+        lab = _labels(df, columns, source)[order]
         out.y = [lab[a:b] for a, b in zip(starts, stops, strict=True)]
     if use_events:
         types = df[columns.type].to_numpy(dtype=object)[order]

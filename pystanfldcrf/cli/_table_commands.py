@@ -53,7 +53,8 @@ def add_table_options(p: argparse.ArgumentParser, *, events: bool = False,
     g.add_argument("--frame-col", default=None, metavar="NAME",
                    help="frame number column" + note.format(d.frame))
     g.add_argument("--label-col", default=None, metavar="NAME",
-                   help="integer label column" + note.format(d.label))
+                   help="label column (integers or class names, e.g. cross / wait)"
+                        + note.format(d.label))
     if events:
         g.add_argument("--type-col", default=None, metavar="NAME",
                        help="sequence type column (crossing/stopping/starting/standing)"
@@ -258,7 +259,25 @@ def training_sequences(args: argparse.Namespace, columns: Columns) -> SequenceTa
                           lambda df: features_from_args(df, args, columns, args.table),
                           columns, labels="required", events="ignore")
     data.check_trainable()
+    check_standardizable(data, getattr(args, "no_standardize", False))
     return data
+
+
+def check_standardizable(data: SequenceTable, skip: bool = False) -> None:
+    """TableError naming the feature column whose values are too large to standardise
+    (finite values near +-1e308 whose variance overflows), before any fit."""
+    if skip or not data.X:
+        return
+    import numpy as np
+
+    from pystanfldcrf.estimator import FeatureScaleError, weighted_standardization
+
+    try:
+        weighted_standardization(data.X, np.ones(len(data.X)))
+    except FeatureScaleError as exc:
+        raise TableError(f"{data.source}: feature column {data.features[exc.feature]!r} holds "
+                         f"values up to {exc.largest:g}, too large to standardise in float64 "
+                         "(its variance overflows); rescale the column") from None
 
 
 def model_sequences(args: argparse.Namespace, **kwargs: Any) -> tuple[Any, SequenceTable]:

@@ -26,8 +26,9 @@ EPILOG = """examples:
   pystanfldcrf fit tracks.csv --features speed,dist --layers 1 --states 1 -o lccrf.json
 
 The table has one row per frame: a sequence id (--id-col, default seq), a frame number
-(--frame-col, default frame), an integer label (--label-col, default label; e.g. 0 = not
-crossing, 1 = crossing) and feature columns (default: every other column).
+(--frame-col, default frame), a label (--label-col, default label: integers, e.g. 0 = not
+crossing, 1 = crossing, or class names such as cross / wait, which the model file keeps
+and predict writes back) and feature columns (default: every other column).
 """
 
 
