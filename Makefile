@@ -7,7 +7,7 @@ STAMP   = $(VENV)/.installed-stamp
 # machines a local CPU build; elsewhere drop it (EXTRAS=dev) or install a CPU torch first.
 EXTRAS ?= dev,lstm
 
-.PHONY: venv demo test lint readme
+.PHONY: venv demo test lint readme docs
 
 venv: $(STAMP)
 
@@ -28,6 +28,13 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/pystanfldcrf toolchain --build
 	$(PY) -m pytest -q
+	$(VENV)/bin/mkdocs build --strict -q
+
+# The documentation site (user guide + API reference from the docstrings) into site/,
+# offline; open site/index.html. Warnings are errors, as in `make test`.
+docs: $(STAMP)
+	$(VENV)/bin/mkdocs build --strict -q
+	@echo "site/index.html"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
