@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from pystanfldcrf import atomic, bayes
+from pystanfldcrf import atomic, bayes, cmdstanpy_compat
 from pystanfldcrf.inference import log_prior
 from pystanfldcrf.sequences import as_sequences, restore_container
 from pystanfldcrf.stan_io import optimum, termination, write_stan_data
@@ -568,7 +568,8 @@ class FLDCRFEstimator:
                                  iter=int(self.max_iter), jacobian=False, sig_figs=17,
                                  require_converged=False, **kwargs)
         seconds = time.perf_counter() - t0
-        converged, reason, n_iter, n_evals = termination(fit.runset.stdout_files[0])
+        converged, reason, n_iter, n_evals = termination(
+            cmdstanpy_compat.stdout_files(fit)[0])
         vectors, objective = optimum(fit)
         log.info("%s start %d: objective %.6g after %s iterations (%s gradient evaluations, "
                  "%.1f s): %s", self._kind, restart, objective, n_iter, n_evals, seconds,

@@ -54,7 +54,9 @@ from pathlib import Path
 import cmdstanpy
 from filelock import FileLock, Timeout
 
+from pystanfldcrf import cmdstanpy_compat, stan_wheels
 from pystanfldcrf.atomic import atomic_path
+from pystanfldcrf.stan_wheels import StanWheel
 
 __all__ = [
     "BuildResult",
@@ -121,6 +123,7 @@ class ToolchainInfo:
     httpstan_dir: Path | None = None
     frontend_built: bool = False
     code_generation: str = ""   # the wheel toolchain's -march flags (or "portable")
+    available: tuple[str, ...] = ()   # every wheel toolchain here (Stan version, origin)
 
     def __str__(self) -> str:
         rows = [("toolchain", self.toolchain), ("stan version", self.stan_version)]
@@ -132,6 +135,8 @@ class ToolchainInfo:
                      ("front end built", "yes" if self.frontend_built else "no"),
                      ("code generation", self.code_generation)]
         rows.append(("cache", str(self.cache_dir)))
+        for i, line in enumerate(self.available):
+            rows.append(("installed" if i == 0 else "", line))
         return "\n".join(f"{k:16s} {v}" for k, v in rows)
 
 
@@ -174,16 +179,20 @@ def cache_dir() -> Path:
     return Path(xdg) / "pystanfldcrf"
 
 
-def _httpstan_dir() -> Path:
-    spec = importlib.util.find_spec("httpstan")
-    if spec is None or spec.origin is None:
-        raise RuntimeError("httpstan is not installed: `pip install httpstan==4.13.0` provides "
-                           "stanc and the Stan headers (or set CMDSTAN to a CmdStan install)")
-    return Path(spec.origin).parent
+def _wheel(stan_version: str | None = None) -> StanWheel:
+    """The wheel toolchain to build with (:func:`pystanfldcrf.stan_wheels.select`)."""
+    try:
+        return stan_wheels.select(stan_version)
+    except RuntimeError as exc:
+        if not stan_wheels.available() and importlib.util.find_spec("httpstan") is None:
+            raise RuntimeError("httpstan is not installed: `pip install httpstan==4.13.0` "
+                               "provides stanc and the Stan headers (or set CMDSTAN to a "
+                               "CmdStan install)") from exc
+        raise
 
 
-def _httpstan_version() -> str:
-    return importlib.metadata.version("httpstan")
+def _httpstan_dir(stan_version: str | None = None) -> Path:
+    return _wheel(stan_version).root
 
 
 def _real_cmdstan() -> Path | None:
@@ -201,12 +210,6 @@ def _cmdstan_version(path: Path) -> str | None:
     except OSError:
         return None
     return match.group(1) if match else None
-
-
-def _wheel_stan_version(hdir: Path) -> str:
-    text = (hdir / "include" / "stan" / "version.hpp").read_text()
-    parts = [re.search(rf"#define STAN_{k} (\d+)", text) for k in ("MAJOR", "MINOR", "PATCH")]
-    return ".".join(m.group(1) if m else "?" for m in parts)
 
 
 def _frontend_source() -> Path:
@@ -273,34 +276,40 @@ def _flags_key(threads: bool) -> str:
     return f"{flags}|cpu={cpu_identity()}" if arch_flags() else flags
 
 
-def _frontend_key(threads: bool = False) -> str:
+def _frontend_key(wheel: StanWheel, threads: bool = False) -> str:
     h = hashlib.sha256()
     h.update(_frontend_source().read_bytes())
     h.update(_flags_key(threads).encode())
-    h.update(_httpstan_version().encode())
+    h.update(wheel.httpstan_version.encode())   # one Stan version per httpstan release
     h.update(_BUILD_LAYOUT.encode())
     return h.hexdigest()[:16]
 
 
-def _frontend_object(threads: bool = False) -> Path:
+def _frontend_object(wheel: StanWheel, threads: bool = False) -> Path:
     tag = "-threads" if threads else ""
-    return cache_dir() / "frontend" / f"cmdstan_frontend{tag}-{_frontend_key(threads)}.o"
+    return (cache_dir() / "frontend"
+            / f"cmdstan_frontend{tag}-{_frontend_key(wheel, threads)}.o")
 
 
-def info() -> ToolchainInfo:
-    """Which toolchain :func:`compile` uses, the Stan version, and the cache folder."""
+def info(stan_version: str | None = None) -> ToolchainInfo:
+    """Which toolchain :func:`compile` uses, the Stan version, and the cache folder.
+
+    ``stan_version``: the wheel toolchain's version to describe (default: the one
+    :func:`compile` picks, see :func:`pystanfldcrf.stan_wheels.select`)."""
     real = _real_cmdstan()
     if real is not None:
         version = _cmdstan_version(real)
         return ToolchainInfo("cmdstan", version or "unknown", cache_dir(), cmdstan_path=real,
                              cmdstan_version=version)
-    hdir = _httpstan_dir()
+    wheel = _wheel(stan_version)
     flags = arch_flags()
     code = (f"{' '.join(flags)} (CPU {cpu_identity()})" if flags
             else "portable (PYSTANFLDCRF_PORTABLE=1)")
-    return ToolchainInfo("httpstan-wheel", _wheel_stan_version(hdir), cache_dir(),
-                         httpstan_dir=hdir, frontend_built=_frontend_object().exists(),
-                         code_generation=code)
+    return ToolchainInfo("httpstan-wheel", wheel.stan_version, cache_dir(),
+                         httpstan_dir=wheel.root,
+                         frontend_built=_frontend_object(wheel).exists(),
+                         code_generation=code,
+                         available=tuple(w.describe() for w in stan_wheels.available()))
 
 
 # ----------------------------------------------------------------------------- building
@@ -378,17 +387,21 @@ def _compiled(stan_file: Path, exe: Path, source: Path, start: float) -> BuildRe
     return BuildResult(exe, source, True, seconds)
 
 
-def build_frontend(*, force: bool = False, threads: bool = False) -> Path:
-    """Compile the CmdStan-compatible front end once; returns its object file."""
-    obj = _frontend_object(threads)
+def build_frontend(*, force: bool = False, threads: bool = False,
+                   stan_version: str | None = None) -> Path:
+    """Compile the CmdStan-compatible front end once per Stan version; returns its object
+    file. ``stan_version``: see :func:`build`."""
+    wheel = _wheel(stan_version)
+    obj = _frontend_object(wheel, threads)
     if obj.exists() and not force:
         return obj
     obj.parent.mkdir(parents=True, exist_ok=True)
     with FileLock(str(obj) + ".lock"):
         if obj.exists() and not force:
             return obj
-        hdir = _httpstan_dir()
-        log.info("Compiling the Stan front end once (about a minute)...")
+        hdir = wheel.root
+        log.info("Compiling the Stan %s front end once (about a minute)...",
+                 wheel.stan_version)
         start = time.perf_counter()
         with atomic_path(obj) as tmp, _compile_slot():
             _run(["g++", *_cxxflags(threads), f"-I{hdir / 'include'}", "-c",
@@ -417,23 +430,25 @@ def _included_files(stan_file: Path, include_paths: list[Path]) -> list[Path]:
     return seen
 
 
-def _model_key(stan_file: Path, includes: list[Path], threads: bool = False) -> str:
+def _model_key(stan_file: Path, includes: list[Path], wheel: StanWheel,
+               threads: bool = False) -> str:
     """Hash of what the model's object file depends on (not the front end)."""
     h = hashlib.sha256()
     for path in [stan_file, *includes]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
-    h.update(_httpstan_version().encode())
+    h.update(wheel.httpstan_version.encode())   # one Stan version per httpstan release
     h.update(_flags_key(threads).encode())
     h.update(_BUILD_LAYOUT.encode())
     return h.hexdigest()[:16]
 
 
-def _build_key(stan_file: Path, includes: list[Path], threads: bool = False) -> str:
+def _build_key(stan_file: Path, includes: list[Path], wheel: StanWheel,
+               threads: bool = False) -> str:
     """Hash of the executable: the model object, the front end and the link flags."""
     h = hashlib.sha256()
-    h.update(_model_key(stan_file, includes, threads).encode())
-    h.update(_frontend_key(threads).encode())
+    h.update(_model_key(stan_file, includes, wheel, threads).encode())
+    h.update(_frontend_key(wheel, threads).encode())
     h.update(" ".join((*LIBS, *_RUNPATH, _LINK_LAYOUT)).encode())
     return h.hexdigest()[:16]
 
@@ -449,26 +464,28 @@ def _copy_shared_libraries(lib_dir: Path, dest: Path) -> None:
         shutil.copy2(src, dest / name)
 
 
-def _model_object_path(path: Path, includes: list[Path], threads: bool) -> Path:
+def _model_object_path(path: Path, includes: list[Path], wheel: StanWheel,
+                       threads: bool) -> Path:
     tag = "-threads" if threads else ""
-    return cache_dir() / "objects" / f"{path.stem}{tag}-{_model_key(path, includes, threads)}.o"
+    key = _model_key(path, includes, wheel, threads)
+    return cache_dir() / "objects" / f"{path.stem}{tag}-{key}.o"
 
 
-def _model_object(path: Path, includes: list[Path], incs: list[Path], threads: bool,
-                  header: Path | None = None) -> Path:
+def _model_object(path: Path, includes: list[Path], incs: list[Path], wheel: StanWheel,
+                  threads: bool, header: Path | None = None) -> Path:
     """stanc + g++ for one model, cached apart from the executable so that a new
     front end only costs a link."""
-    obj = _model_object_path(path, includes, threads)
+    obj = _model_object_path(path, includes, wheel, threads)
     if obj.exists():
         return obj
     obj.parent.mkdir(parents=True, exist_ok=True)
     with FileLock(str(obj) + ".lock"):
         if obj.exists():
             return obj
-        hdir = _httpstan_dir()
+        hdir = wheel.root
         with _staged(obj, path.stem, member="model.o") as tmp:
-            log.info("Compiling Stan program %s (first time for this source: ~30-60 s)",
-                     path.name)
+            log.info("Compiling Stan program %s with Stan %s (first time for this source: "
+                     "~30-60 s)", path.name, wheel.stan_version)
             hpp = tmp / f"{path.stem}.hpp"
             stanc = [str(hdir / "stanc"), f"--o={hpp}",
                      *(f"--include-paths={p}" for p in [path.parent, *incs])]
@@ -515,20 +532,25 @@ def _check_stan_file(stan_file: str | os.PathLike[str]) -> Path:
 def build(stan_file: str | os.PathLike[str], *, force: bool = False,
           include_paths: list[str | os.PathLike[str]] | None = None,
           threads: bool = False,
-          user_header: str | os.PathLike[str] | None = None) -> BuildResult:
+          user_header: str | os.PathLike[str] | None = None,
+          stan_version: str | None = None) -> BuildResult:
     """Build (or find in the cache) the executable of a Stan program with the wheel toolchain.
 
     ``threads=True`` builds with STAN_THREADS: ``reduce_sum`` then runs in parallel on
     ``STAN_NUM_THREADS`` threads (cmdstanpy sets it from ``threads_per_chain``).
     ``user_header``: C++ definitions of functions the program declares without a body
     (default: the program's ``// user_header: FILE`` line, if any).
+    ``stan_version``: the Stan version to build with (``"2.39"``; default
+    $PYSTANFLDCRF_STAN_VERSION, else the newest available, see
+    :func:`pystanfldcrf.stan_wheels.select`).
     """
     start = time.perf_counter()
+    wheel = _wheel(stan_version)
     path = _check_stan_file(stan_file)
     incs = [Path(p).resolve() for p in include_paths or []]
     header = user_header_of(path, user_header)
     includes = _included_files(path, incs) + ([header] if header is not None else [])
-    key = _build_key(path, includes, threads)
+    key = _build_key(path, includes, wheel, threads)
     tag = "-threads" if threads else ""
     final = cache_dir() / "models" / f"{path.stem}{tag}-{key}"
     exe = final / path.stem
@@ -540,10 +562,10 @@ def build(stan_file: str | os.PathLike[str], *, force: bool = False,
             log.info("%s: reusing the build of another process", path.name)
             return BuildResult(exe, path, False, time.perf_counter() - start)
         if force:
-            _model_object_path(path, includes, threads).unlink(missing_ok=True)
-        obj = _model_object(path, includes, incs, threads, header)
-        frontend = build_frontend(threads=threads)
-        hdir = _httpstan_dir()
+            _model_object_path(path, includes, wheel, threads).unlink(missing_ok=True)
+        obj = _model_object(path, includes, incs, wheel, threads, header)
+        frontend = build_frontend(threads=threads, stan_version=wheel.stan_version)
+        hdir = wheel.root
         with _staged(final, path.stem, replace=force) as tmp:
             _run(["g++", "-O3", "-pthread", str(frontend), str(obj), "-o",
                   str(tmp / path.stem), f"-L{hdir / 'lib'}", *LIBS, *_RUNPATH],
@@ -684,7 +706,8 @@ def pending_builds(stan_files: list[str | os.PathLike[str]]) -> list[Path]:
 def compile(stan_file: str | os.PathLike[str], *, force: bool = False,  # noqa: A001
             include_paths: list[str | os.PathLike[str]] | None = None,
             threads: bool = False,
-            user_header: str | os.PathLike[str] | None = None) -> cmdstanpy.CmdStanModel:
+            user_header: str | os.PathLike[str] | None = None,
+            stan_version: str | None = None) -> cmdstanpy.CmdStanModel:
     """A :class:`cmdstanpy.CmdStanModel` for a Stan program, compiled if needed.
 
     Uses cmdstanpy's own compilation, on a copy in the cache folder, when a real CmdStan
@@ -706,6 +729,10 @@ def compile(stan_file: str | os.PathLike[str], *, force: bool = False,  # noqa: 
     user_header : str or path-like, optional
         A C++ header defining the program's undefined functions (see :func:`build`;
         cmdstanpy's ``user_header`` with a real CmdStan).
+    stan_version : str, optional
+        The wheel toolchain's Stan version (``"2.35"``, ``"2.39"``; default
+        $PYSTANFLDCRF_STAN_VERSION, else the newest installed, see
+        :func:`pystanfldcrf.stan_wheels.select`). A real CmdStan is its own version.
 
     Returns
     -------
@@ -719,7 +746,8 @@ def compile(stan_file: str | os.PathLike[str], *, force: bool = False,  # noqa: 
     StanCompileError
         When stanc or the C++ compiler fails (with their messages).
     RuntimeError
-        When httpstan (the offline toolchain) is not installed.
+        When httpstan (the offline toolchain) is not installed, or the Stan version
+        asked for is not one the installed cmdstanpy runs.
     """
     with quiet_cmdstanpy():
         return _compile(stan_file, force=force, include_paths=include_paths,
@@ -741,5 +769,5 @@ def _compile(stan_file: str | os.PathLike[str], *, force: bool,
                                       **_cmdstan_options(folder, has_includes, threads,
                                                          header))
     result = build(stan_file, force=force, include_paths=include_paths, threads=threads,
-                   user_header=user_header)
-    return cmdstanpy.CmdStanModel(stan_file=str(result.stan_file), exe_file=str(result.exe_file))
+                   user_header=user_header, stan_version=stan_version)
+    return cmdstanpy_compat.model_of_executable(result.exe_file, result.stan_file)

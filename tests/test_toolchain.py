@@ -15,7 +15,7 @@ import cmdstanpy
 import numpy as np
 import pytest
 
-from pystanfldcrf import toolchain
+from pystanfldcrf import cmdstanpy_compat, toolchain
 
 pytestmark = pytest.mark.compiler
 
@@ -151,7 +151,12 @@ def test_front_end_rejects_bad_arguments_with_usage_errors(model, tmp_path):
 def test_info_reports_the_stan_version(model):
     out = subprocess.run([model.exe_file, "info"], capture_output=True, text=True, check=True)
     assert "stan_version_major = 2" in out.stdout and "STAN_THREADS = false" in out.stdout
-    assert model.exe_info()["stan_version_minor"] == "35"
+    # the Stan version of the toolchain in use (2.35 or 2.39: PYSTANFLDCRF_STAN_VERSION)
+    major, minor, patch = toolchain.info().stan_version.split(".")
+    info = model.exe_info()
+    assert (info["stan_version_major"], info["stan_version_minor"],
+            info["stan_version_patch"]) == (major, minor, patch)
+    assert minor in ("35", "39")
 
 
 def test_syntax_error_surfaces_stancs_message(tmp_path):
@@ -232,7 +237,9 @@ def test_cache_folder_follows_the_environment(tmp_path, monkeypatch):
 def test_cli_shows_the_toolchain():
     out = subprocess.run([sys.executable, "-m", "pystanfldcrf", "toolchain"],
                          capture_output=True, text=True, check=True).stdout
-    assert "httpstan-wheel" in out and "2.35.0" in out
+    assert "httpstan-wheel" in out and f"stan version     {toolchain.info().stan_version}" in out
+    # every installed Stan version is listed (the installed httpstan's at least)
+    assert "Stan 2.35.0 (httpstan 4.13.0, installed package" in out
 
 
 def test_find_program_takes_paths_and_shipped_names(tmp_path, monkeypatch):
@@ -256,8 +263,8 @@ def test_threaded_build_runs_chains_in_one_process(data):
     fit = threaded.sample(data=data, chains=2, seed=3, iter_warmup=300, iter_sampling=300,
                           show_progress=False)
     # cmdstanpy ran both chains in one process (num_chains=2) and read one CSV per chain
-    assert len(fit.runset.csv_files) == 2
-    assert "num_chains=2" in " ".join(fit.runset.cmd(0))
+    assert len(cmdstanpy_compat.csv_files(fit)) == 2
+    assert len(cmdstanpy_compat.stdout_files(fit)) == 1   # one process's transcript
     draws = fit.draws(concat_chains=False)
     assert draws.shape[:2] == (300, 2)
     assert not np.allclose(draws[:, 0, 7], draws[:, 1, 7])  # chains differ (own RNG)

@@ -84,8 +84,8 @@ def test_native_and_portable_builds_are_separate_and_agree(monkeypatch, tmp_path
     portable = toolchain.build(EXAMPLE)
     assert native.exe_file != portable.exe_file
     assert native.exe_file.exists() and portable.exe_file.exists()
-    import cmdstanpy
-    fits = [cmdstanpy.CmdStanModel(stan_file=str(r.stan_file), exe_file=str(r.exe_file))
+    from pystanfldcrf import cmdstanpy_compat
+    fits = [cmdstanpy_compat.model_of_executable(r.exe_file, r.stan_file)
             .optimize(data=data, seed=1, sig_figs=12, output_dir=str(tmp_path / str(i)))
             for i, r in enumerate((native, portable))]
     a, b = (f.optimized_params_dict for f in fits)

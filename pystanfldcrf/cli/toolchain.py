@@ -1,53 +1,72 @@
-"""`pystanfldcrf toolchain`: show the Stan toolchain, build the front end, locate executables."""
+"""`pystanfldcrf toolchain`: show the Stan toolchains, install one, build the front end,
+locate executables."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from pystanfldcrf import toolchain
+from pystanfldcrf import stan_wheels, toolchain
 
 from ._parsers import add_command
 
 EXAMPLES = """examples:
-  pystanfldcrf toolchain                 # which toolchain, Stan version, cache folder
-  pystanfldcrf toolchain --build         # compile the C++ front end ahead of time
-  pystanfldcrf toolchain --path fldcrf   # compile (if needed) and print the executable
+  pystanfldcrf toolchain                    # which toolchain, Stan version, cache folder
+  pystanfldcrf toolchain --install 2.39     # fetch Stan 2.39 (httpstan 4.17.0's C++ parts)
+  pystanfldcrf toolchain --build            # compile the C++ front end ahead of time
+  pystanfldcrf toolchain --stan 2.35 --path fldcrf   # compile (if needed), print the exe
 """
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = add_command(
-        subparsers, "toolchain", help="show or build the Stan toolchain",
+        subparsers, "toolchain", help="show, install or build the Stan toolchain",
         description="Show which Stan toolchain compiles programs here (a real CmdStan, or "
-                    "the offline build from the httpstan wheel), build its front end, or "
-                    "print the executable of a Stan program.",
+                    "the offline build from an httpstan wheel's C++ parts) and which Stan "
+                    "versions are installed, install another Stan version, build the front "
+                    "end, or print the executable of a Stan program. The default Stan "
+                    "version is the newest installed one (or $PYSTANFLDCRF_STAN_VERSION).",
         epilog=EXAMPLES)
+    p.add_argument("--install", metavar="VERSION", choices=sorted(stan_wheels.WHEELS),
+                   help="download the httpstan wheel of this Stan version from the package "
+                        "index into the build cache (choices: %(choices)s)")
+    p.add_argument("--stan", metavar="VERSION",
+                   help="the Stan version to build or describe (default: "
+                        "$PYSTANFLDCRF_STAN_VERSION, else the newest installed)")
     p.add_argument("--build", action="store_true",
                    help="compile the CmdStan-compatible front end now (wheel toolchain)")
     p.add_argument("--path", metavar="PROGRAM",
                    help="a Stan file or a shipped program name (e.g. fldcrf): compile it if "
                         "needed and print the executable's path")
-    p.add_argument("--force", action="store_true", help="rebuild even if cached")
+    p.add_argument("--force", action="store_true", help="rebuild (or reinstall) even if cached")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.path:
-        try:
-            model = toolchain.compile(toolchain.find_program(args.path), force=args.force)
-        except (FileNotFoundError, ValueError, toolchain.StanCompileError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
-        print(model.exe_file)
-        return 0
-    if args.build:
-        current = toolchain.info()
-        if current.toolchain == "cmdstan":
-            print(f"Using CmdStan at {current.cmdstan_path}: nothing to build.")
-        else:
-            print("Building the Stan front end (about a minute the first time)...", flush=True)
-            obj = toolchain.build_frontend(force=args.force)
-            print(f"front end: {obj}")
-    print(toolchain.info())
+    version = args.stan
+    try:
+        if args.install:
+            print(f"Installing Stan {args.install} (httpstan "
+                  f"{stan_wheels.WHEELS[args.install]}, about 35 MB)...", flush=True)
+            wheel = stan_wheels.install(args.install, force=args.force)
+            print(f"installed: {wheel.describe()}")
+            version = version or wheel.stan_version
+        if args.path:
+            model = toolchain.compile(toolchain.find_program(args.path), force=args.force,
+                                      stan_version=version)
+            print(model.exe_file)
+            return 0
+        if args.build:
+            current = toolchain.info(version)
+            if current.toolchain == "cmdstan":
+                print(f"Using CmdStan at {current.cmdstan_path}: nothing to build.")
+            else:
+                print(f"Building the Stan {current.stan_version} front end (about a minute "
+                      "the first time)...", flush=True)
+                obj = toolchain.build_frontend(force=args.force, stan_version=version)
+                print(f"front end: {obj}")
+        print(toolchain.info(version))
+    except (FileNotFoundError, ValueError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     return 0
