@@ -203,3 +203,58 @@ def test_reproduce_names_a_bad_scheduler(capsys):
 
     assert main(["reproduce", "jaad", "--quick", "--scheduler", "not-an-address"]) == 1
     assert "not-an-address" in capsys.readouterr().err
+
+
+def _pem_files(sec, folder: Path) -> dict[str, str]:
+    """The temporary Security's CA, client certificate and key as PEM files."""
+    files = {"ca_file": sec.tls_ca_file, "cert": sec.tls_client_cert,
+             "key": sec.tls_client_key}
+    out = {}
+    for name, pem in files.items():
+        path = folder / f"{name}.pem"
+        path.write_text(pem)
+        out[name] = str(path)
+    return out
+
+
+def test_nested_cv_over_tls_equals_the_local_run(tmp_path):
+    import dask.config
+    from distributed import Security
+
+    data = _data()
+    fam = NoisyCentroid()
+    local = run_nested_cv(fam, data, n_outer=3, n_inner=2, quick=True, seed=4)
+    sec = Security.temporary()
+    pem = _pem_files(sec, tmp_path)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0", security=sec) as cluster:
+        address = cluster.scheduler_address
+        assert address.startswith("tls://")
+        # certificates from files (the CLI's --tls-ca-file/--tls-cert/--tls-key)
+        with make_executor(address, 1, tls=pem) as ex:
+            assert ex.name == f"dask scheduler {address}" and ex.slots == 2
+            assert ex.client.security.require_encryption
+            over_files = run_nested_cv(fam, data, n_outer=3, n_inner=2, quick=True, seed=4,
+                                       executor=ex)
+            worker_pids = set(ex.client.run(os.getpid).values())
+        # ... and from Dask's own configuration
+        config = {"distributed.comm.tls.ca-file": pem["ca_file"],
+                  "distributed.comm.tls.client.cert": pem["cert"],
+                  "distributed.comm.tls.client.key": pem["key"]}
+        with dask.config.set(config), DaskFitExecutor(address, timeout=10) as ex:
+            over_config = run_nested_cv(fam, data, n_outer=3, n_inner=2, quick=True,
+                                        seed=4, executor=ex)
+        # without certificates there is no connection: a clear error before any fit
+        with pytest.raises(ValueError, match="tls:// scheduler needs the CA certificate"):
+            make_executor(address, 1)
+    assert _summary(over_files) == _summary(local) == _summary(over_config)
+    assert {f.info["pid"] for f in over_files.folds} <= worker_pids
+    assert os.getpid() not in worker_pids
+
+
+def test_tls_options_are_checked(tmp_path):
+    with pytest.raises(ValueError, match="need a tls://HOST:PORT scheduler"):
+        make_executor("tcp://127.0.0.1:8786", 1, tls={"ca_file": "ca.pem"})
+    with pytest.raises(ValueError, match="--tls-cert: file not found: .*missing.pem"):
+        make_executor("tls://127.0.0.1:8786", 1,
+                      tls={"ca_file": __file__, "cert": str(tmp_path / "missing.pem")})

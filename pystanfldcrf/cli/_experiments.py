@@ -31,8 +31,15 @@ def add_executor_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=1, help="parallel fit processes (default 1)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
                    help="run the fits on a Dask cluster: a scheduler address "
-                        "(tcp://HOST:8786) or 'local' for a LocalCluster of --jobs workers "
-                        "(default: local processes)")
+                        "(tls://HOST:8786, or tcp:// on a trusted network) or 'local' for "
+                        "a LocalCluster of --jobs workers (default: local processes)")
+    tls = "for a tls:// scheduler (default: Dask's distributed.comm.tls configuration)"
+    p.add_argument("--tls-ca-file", default=None, metavar="PEM",
+                   help=f"CA certificate of the cluster, {tls}")
+    p.add_argument("--tls-cert", default=None, metavar="PEM",
+                   help=f"this client's certificate, {tls}")
+    p.add_argument("--tls-key", default=None, metavar="PEM",
+                   help=f"this client's private key, {tls}")
 
 
 def with_executor(run: Callable[[argparse.Namespace], int]
@@ -46,7 +53,9 @@ def with_executor(run: Callable[[argparse.Namespace], int]
             print("error: --jobs must be at least 1", file=sys.stderr)
             return 2
         try:
-            args.executor = make_executor(args.scheduler, args.jobs)
+            args.executor = make_executor(
+                args.scheduler, args.jobs,
+                tls={"ca_file": args.tls_ca_file, "cert": args.tls_cert, "key": args.tls_key})
         except (ImportError, OSError, ValueError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1

@@ -7,8 +7,16 @@ the JAAD crossing benchmark) hands its fits to a :class:`FitExecutor`:
 - :class:`ProcessPoolFitExecutor` keeps ``jobs`` fits in flight in local worker processes
   (the default for ``jobs > 1``);
 - :class:`DaskFitExecutor` sends them to a Dask ``distributed`` cluster: an existing
-  scheduler (``tcp://HOST:8786``) or a :class:`distributed.LocalCluster` started for the
-  run (``"local"``, ``jobs`` single-threaded worker processes).
+  scheduler (``tls://HOST:8786`` with certificates, or a plain ``tcp://HOST:8786``) or a
+  :class:`distributed.LocalCluster` started for the run (``"local"``, ``jobs``
+  single-threaded worker processes).
+
+TLS: for a ``tls://`` address the client's certificates come from :func:`tls_security`:
+the files given (the CLI's ``--tls-ca-file/--tls-cert/--tls-key``, named as
+``dask scheduler`` / ``dask worker`` name theirs), else Dask's own configuration
+(``distributed.comm.tls.ca-file``, ``distributed.comm.tls.client.cert`` / ``.key`` in
+``~/.config/dask/*.yaml`` or ``DASK_DISTRIBUTED__COMM__TLS__...`` variables). Encryption is
+then required: the client never falls back to plain TCP.
 
 The sweep decides what runs and in which order; an executor only runs it. Each fit carries
 its own seed, so the results do not depend on the executor nor on the order in which fits
@@ -134,20 +142,52 @@ class ProcessPoolFitExecutor(FitExecutor):
             self._pool = None
 
 
+def tls_security(ca_file: str | None = None, cert: str | None = None,
+                 key: str | None = None) -> Any:
+    """The :class:`distributed.Security` of a client that talks to a ``tls://`` scheduler.
+
+    ``ca_file`` (the CA that signed the scheduler's and workers' certificates), ``cert``
+    and ``key`` (this client's certificate and private key; ``key`` may be left out when
+    ``cert`` holds both): paths, or ``None`` to take each from Dask's configuration
+    (``distributed.comm.tls.ca-file``, ``distributed.comm.tls.client.cert``,
+    ``distributed.comm.tls.client.key``). Raises ValueError naming what is missing.
+    """
+    import dask.config
+    import distributed
+
+    ca_file = ca_file or dask.config.get("distributed.comm.tls.ca-file", None)
+    cert = cert or dask.config.get("distributed.comm.tls.client.cert", None)
+    key = key or dask.config.get("distributed.comm.tls.client.key", None)
+    for option, value in (("--tls-ca-file", ca_file), ("--tls-cert", cert), ("--tls-key", key)):
+        if value and not value.lstrip().startswith("-----BEGIN"):
+            from pathlib import Path
+            if not Path(value).expanduser().is_file():
+                raise ValueError(f"{option}: file not found: {value}")
+    if not ca_file or not cert:
+        raise ValueError("a tls:// scheduler needs the CA certificate and a client "
+                         "certificate: --tls-ca-file and --tls-cert (and --tls-key), or "
+                         "distributed.comm.tls.ca-file / .client.cert / .client.key in "
+                         "Dask's configuration")
+    return distributed.Security(tls_ca_file=ca_file, tls_client_cert=cert,
+                                tls_client_key=key, require_encryption=True)
+
+
 class DaskFitExecutor(FitExecutor):
     """Fits as tasks of a Dask ``distributed`` cluster.
 
     scheduler: ``"local"`` starts a LocalCluster of ``n_workers`` single-threaded worker
     processes for the lifetime of the executor (dashboard on a free port); any other
-    string is a scheduler address (``tcp://HOST:8786``) of a running cluster, whose
-    workers must have pystanfldcrf (same version) installed. ``client``: use an existing
+    string is a scheduler address (``tls://HOST:8786``, ``tcp://HOST:8786``) of a running
+    cluster, whose workers must have pystanfldcrf (same version) installed. ``security``:
+    the :class:`distributed.Security` to connect with (default for ``tls://``:
+    :func:`tls_security` from Dask's configuration). ``client``: use an existing
     :class:`distributed.Client` instead (not closed by :meth:`close`).
     ``slots`` is the number of worker threads the scheduler knows of at each call (at
     least 1), so workers that join during a run get work.
     """
 
     def __init__(self, scheduler: str = "local", n_workers: int = 2, *,
-                 client: Any = None, timeout: float = 30.0) -> None:
+                 client: Any = None, timeout: float = 30.0, security: Any = None) -> None:
         try:
             import distributed
         except ImportError as exc:  # pragma: no cover - distributed is a dev dependency
@@ -167,8 +207,11 @@ class DaskFitExecutor(FitExecutor):
             self.client = distributed.Client(self._cluster)
             self.name = f"dask LocalCluster of {n_workers} workers"
         else:
+            if security is None and scheduler.startswith("tls://"):
+                security = tls_security()
             try:
-                self.client = distributed.Client(scheduler, timeout=timeout)
+                self.client = distributed.Client(scheduler, timeout=timeout,
+                                                 security=security)
             except (OSError, TimeoutError, ValueError) as exc:
                 raise OSError(f"cannot reach the Dask scheduler at {scheduler!r} within "
                               f"{timeout:g} s: {exc}") from exc
@@ -215,15 +258,22 @@ class DaskFitExecutor(FitExecutor):
             self._cluster = None
 
 
-def make_executor(scheduler: str | None = None, jobs: int = 1) -> FitExecutor:
+def make_executor(scheduler: str | None = None, jobs: int = 1, *,
+                  tls: dict[str, str | None] | None = None) -> FitExecutor:
     """The executor of the CLI options: no scheduler -> inline (jobs 1) or a process pool
     of ``jobs``; ``"local"`` -> Dask LocalCluster of ``jobs`` workers; an address -> that
-    Dask scheduler (``jobs`` ignored: the cluster's workers decide)."""
+    Dask scheduler (``jobs`` ignored: the cluster's workers decide). ``tls``: the
+    ``ca_file`` / ``cert`` / ``key`` of :func:`tls_security` (a ``tls://`` address only)."""
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
+    given = {k: v for k, v in (tls or {}).items() if v}
+    if given and not (scheduler or "").startswith("tls://"):
+        raise ValueError("--tls-ca-file/--tls-cert/--tls-key need a tls://HOST:PORT "
+                         f"scheduler, got {scheduler!r}")
     if scheduler is None or scheduler == "":
         return InlineExecutor() if jobs == 1 else ProcessPoolFitExecutor(jobs)
-    return DaskFitExecutor(scheduler, n_workers=jobs)
+    security = tls_security(**given) if scheduler.startswith("tls://") else None
+    return DaskFitExecutor(scheduler, n_workers=jobs, security=security)
 
 
 def run_tasks(executor: FitExecutor, queue: deque,
@@ -254,4 +304,4 @@ def run_tasks(executor: FitExecutor, queue: deque,
 
 
 __all__ = ["DASK_HINT", "DaskFitExecutor", "FitExecutor", "InlineExecutor",
-           "ProcessPoolFitExecutor", "make_executor", "run_tasks"]
+           "ProcessPoolFitExecutor", "make_executor", "run_tasks", "tls_security"]
