@@ -43,6 +43,7 @@ __all__ = [
     "WHEELS",
     "StanWheel",
     "available",
+    "cache_dir",
     "install",
     "select",
     "toolchains_dir",
@@ -84,9 +85,18 @@ def _version_tuple(text: str) -> tuple[int, ...]:
     return tuple(int(p) for p in re.findall(r"\d+", text))
 
 
+def cache_dir() -> Path:
+    """Where builds and toolchains are cached: $PYSTANFLDCRF_CACHE, else
+    $XDG_CACHE_HOME/pystanfldcrf (also :func:`pystanfldcrf.toolchain.cache_dir`)."""
+    env = os.environ.get("PYSTANFLDCRF_CACHE")
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(xdg) / "pystanfldcrf"
+
+
 def toolchains_dir() -> Path:
     """Where :func:`install` puts toolchains: ``cache_dir()/toolchains``."""
-    from pystanfldcrf.toolchain import cache_dir
     return cache_dir() / "toolchains"
 
 

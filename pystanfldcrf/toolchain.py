@@ -56,7 +56,7 @@ from filelock import FileLock, Timeout
 
 from pystanfldcrf import cmdstanpy_compat, stan_wheels
 from pystanfldcrf.atomic import atomic_path
-from pystanfldcrf.stan_wheels import StanWheel
+from pystanfldcrf.stan_wheels import StanWheel, cache_dir
 
 __all__ = [
     "BuildResult",
@@ -170,15 +170,6 @@ def find_program(name: str | os.PathLike[str]) -> Path:
                             f"{sorted(p.stem for p in stan_dir().glob('*.stan'))})")
 
 
-def cache_dir() -> Path:
-    """Where builds are cached: $PYSTANFLDCRF_CACHE, else $XDG_CACHE_HOME/pystanfldcrf."""
-    env = os.environ.get("PYSTANFLDCRF_CACHE")
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(xdg) / "pystanfldcrf"
-
-
 def _wheel(stan_version: str | None = None) -> StanWheel:
     """The wheel toolchain to build with (:func:`pystanfldcrf.stan_wheels.select`)."""
     try:
@@ -276,7 +267,8 @@ def _flags_key(threads: bool) -> str:
     return f"{flags}|cpu={cpu_identity()}" if arch_flags() else flags
 
 
-def _frontend_key(wheel: StanWheel, threads: bool = False) -> str:
+def _frontend_key(threads: bool = False, *, wheel: StanWheel | None = None) -> str:
+    wheel = wheel or _wheel()
     h = hashlib.sha256()
     h.update(_frontend_source().read_bytes())
     h.update(_flags_key(threads).encode())
@@ -285,10 +277,10 @@ def _frontend_key(wheel: StanWheel, threads: bool = False) -> str:
     return h.hexdigest()[:16]
 
 
-def _frontend_object(wheel: StanWheel, threads: bool = False) -> Path:
+def _frontend_object(threads: bool = False, *, wheel: StanWheel | None = None) -> Path:
     tag = "-threads" if threads else ""
     return (cache_dir() / "frontend"
-            / f"cmdstan_frontend{tag}-{_frontend_key(wheel, threads)}.o")
+            / f"cmdstan_frontend{tag}-{_frontend_key(threads, wheel=wheel)}.o")
 
 
 def info(stan_version: str | None = None) -> ToolchainInfo:
@@ -307,7 +299,7 @@ def info(stan_version: str | None = None) -> ToolchainInfo:
             else "portable (PYSTANFLDCRF_PORTABLE=1)")
     return ToolchainInfo("httpstan-wheel", wheel.stan_version, cache_dir(),
                          httpstan_dir=wheel.root,
-                         frontend_built=_frontend_object(wheel).exists(),
+                         frontend_built=_frontend_object(wheel=wheel).exists(),
                          code_generation=code,
                          available=tuple(w.describe() for w in stan_wheels.available()))
 
@@ -392,7 +384,7 @@ def build_frontend(*, force: bool = False, threads: bool = False,
     """Compile the CmdStan-compatible front end once per Stan version; returns its object
     file. ``stan_version``: see :func:`build`."""
     wheel = _wheel(stan_version)
-    obj = _frontend_object(wheel, threads)
+    obj = _frontend_object(threads, wheel=wheel)
     if obj.exists() and not force:
         return obj
     obj.parent.mkdir(parents=True, exist_ok=True)
@@ -430,9 +422,10 @@ def _included_files(stan_file: Path, include_paths: list[Path]) -> list[Path]:
     return seen
 
 
-def _model_key(stan_file: Path, includes: list[Path], wheel: StanWheel,
-               threads: bool = False) -> str:
+def _model_key(stan_file: Path, includes: list[Path], threads: bool = False, *,
+               wheel: StanWheel | None = None) -> str:
     """Hash of what the model's object file depends on (not the front end)."""
+    wheel = wheel or _wheel()
     h = hashlib.sha256()
     for path in [stan_file, *includes]:
         h.update(path.name.encode())
@@ -443,12 +436,13 @@ def _model_key(stan_file: Path, includes: list[Path], wheel: StanWheel,
     return h.hexdigest()[:16]
 
 
-def _build_key(stan_file: Path, includes: list[Path], wheel: StanWheel,
-               threads: bool = False) -> str:
+def _build_key(stan_file: Path, includes: list[Path], threads: bool = False, *,
+               wheel: StanWheel | None = None) -> str:
     """Hash of the executable: the model object, the front end and the link flags."""
+    wheel = wheel or _wheel()
     h = hashlib.sha256()
-    h.update(_model_key(stan_file, includes, wheel, threads).encode())
-    h.update(_frontend_key(wheel, threads).encode())
+    h.update(_model_key(stan_file, includes, threads, wheel=wheel).encode())
+    h.update(_frontend_key(threads, wheel=wheel).encode())
     h.update(" ".join((*LIBS, *_RUNPATH, _LINK_LAYOUT)).encode())
     return h.hexdigest()[:16]
 
@@ -464,10 +458,10 @@ def _copy_shared_libraries(lib_dir: Path, dest: Path) -> None:
         shutil.copy2(src, dest / name)
 
 
-def _model_object_path(path: Path, includes: list[Path], wheel: StanWheel,
-                       threads: bool) -> Path:
+def _model_object_path(path: Path, includes: list[Path], threads: bool, *,
+                       wheel: StanWheel | None = None) -> Path:
     tag = "-threads" if threads else ""
-    key = _model_key(path, includes, wheel, threads)
+    key = _model_key(path, includes, threads, wheel=wheel)
     return cache_dir() / "objects" / f"{path.stem}{tag}-{key}.o"
 
 
@@ -475,7 +469,7 @@ def _model_object(path: Path, includes: list[Path], incs: list[Path], wheel: Sta
                   threads: bool, header: Path | None = None) -> Path:
     """stanc + g++ for one model, cached apart from the executable so that a new
     front end only costs a link."""
-    obj = _model_object_path(path, includes, wheel, threads)
+    obj = _model_object_path(path, includes, threads, wheel=wheel)
     if obj.exists():
         return obj
     obj.parent.mkdir(parents=True, exist_ok=True)
@@ -550,7 +544,7 @@ def build(stan_file: str | os.PathLike[str], *, force: bool = False,
     incs = [Path(p).resolve() for p in include_paths or []]
     header = user_header_of(path, user_header)
     includes = _included_files(path, incs) + ([header] if header is not None else [])
-    key = _build_key(path, includes, wheel, threads)
+    key = _build_key(path, includes, threads, wheel=wheel)
     tag = "-threads" if threads else ""
     final = cache_dir() / "models" / f"{path.stem}{tag}-{key}"
     exe = final / path.stem
@@ -562,7 +556,7 @@ def build(stan_file: str | os.PathLike[str], *, force: bool = False,
             log.info("%s: reusing the build of another process", path.name)
             return BuildResult(exe, path, False, time.perf_counter() - start)
         if force:
-            _model_object_path(path, includes, wheel, threads).unlink(missing_ok=True)
+            _model_object_path(path, includes, threads, wheel=wheel).unlink(missing_ok=True)
         obj = _model_object(path, includes, incs, wheel, threads, header)
         frontend = build_frontend(threads=threads, stan_version=wheel.stan_version)
         hdir = wheel.root

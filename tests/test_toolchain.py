@@ -320,3 +320,32 @@ def test_executables_carry_their_shared_libraries(model, tmp_path):
     assert tbb and all(str(copy) in line for line in tbb), resolved
     out = subprocess.run([str(moved), "info"], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
+
+
+def test_each_stan_version_has_its_own_builds():
+    """The cache keys hold the Stan version (its httpstan release): a program built with
+    Stan 2.35 is never reused for 2.39, and each executable reports its own version."""
+    from pystanfldcrf import stan_wheels
+
+    old, new = stan_wheels.select("2.35") if cmdstanpy_compat.MAJOR < 2 else None, \
+        stan_wheels.select("2.39")
+    includes = toolchain._included_files(EXAMPLE, [])
+    wheels = [w for w in (old, new) if w is not None]
+    keys = {w.stan_version: (toolchain._build_key(EXAMPLE, includes, wheel=w),
+                             toolchain._model_key(EXAMPLE, includes, wheel=w),
+                             toolchain._frontend_key(wheel=w)) for w in wheels}
+    if old is not None:
+        assert all(a != b for a, b in zip(keys["2.35.0"], keys["2.39.0"], strict=True))
+    exe = toolchain.build(EXAMPLE, stan_version="2.39").exe_file
+    out = subprocess.run([exe, "info"], capture_output=True, text=True, check=True).stdout
+    assert "stan_version_minor = 39" in out
+    listed = [w.stan_version for w in stan_wheels.available()]
+    assert "2.39.0" in listed and "2.35.0" in listed
+    with pytest.raises(ValueError, match="Stan 2.1 is not one of the supported versions"):
+        toolchain.build(EXAMPLE, stan_version="2.1")
+
+
+def test_the_stan_version_variable_is_checked(monkeypatch):
+    monkeypatch.setenv("PYSTANFLDCRF_STAN_VERSION", "newest")
+    with pytest.raises(ValueError, match="PYSTANFLDCRF_STAN_VERSION must be a Stan version"):
+        toolchain.info()
