@@ -745,12 +745,13 @@ def compile(stan_file: str | os.PathLike[str], *, force: bool = False,  # noqa: 
     """
     with quiet_cmdstanpy():
         return _compile(stan_file, force=force, include_paths=include_paths,
-                        threads=threads, user_header=user_header)
+                        threads=threads, user_header=user_header, stan_version=stan_version)
 
 
 def _compile(stan_file: str | os.PathLike[str], *, force: bool,
              include_paths: list[str | os.PathLike[str]] | None, threads: bool,
-             user_header: str | os.PathLike[str] | None) -> cmdstanpy.CmdStanModel:
+             user_header: str | os.PathLike[str] | None,
+             stan_version: str | None = None) -> cmdstanpy.CmdStanModel:
     if _real_cmdstan() is not None:
         result = build_cmdstan(stan_file, force=force, include_paths=include_paths,
                                threads=threads, user_header=user_header)
