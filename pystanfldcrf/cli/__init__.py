@@ -1,12 +1,15 @@
 """The ``pystanfldcrf`` command line.
 
-Each sub-command lives in its own module of this package and exposes
-``register(subparsers)``, which adds its parser and sets ``func`` (called with the
-parsed arguments, returning an exit code). Commands only parse options, call the
-library and print; what several share lives in the private modules :mod:`._table_commands` (the
-table commands fit, predict, evaluate, stan-data: column, feature and model options, the
-model file, error reporting) and :mod:`._experiments` (reproduce, benchmark: data, output,
-seed and executor options, the executor around the run).
+:data:`COMMANDS` names each sub-command and the module of this package that defines it.
+A command module holds ``HELP`` (its line in ``pystanfldcrf --help``), ``DESCRIPTION``,
+``EPILOG`` (the examples, line breaks kept), ``add_arguments(parser)`` and ``run(args)``
+(returns the exit code; a command that only groups sub-commands, such as ``reproduce``,
+has no ``run`` and prints its help). :func:`build_parser` makes every command's parser
+the same way from those. Commands only parse options, call the library and print; what
+several share lives in the private modules :mod:`._table_commands` (the table commands
+fit, predict, evaluate, stan-data: column, feature and model options, the model file,
+error reporting) and :mod:`._experiments` (reproduce, benchmark: data, output, seed and
+executor options, the executor around the run).
 """
 
 from __future__ import annotations
@@ -15,19 +18,22 @@ import argparse
 import importlib
 import logging
 import sys
+from collections.abc import Callable
 
-# Module names (in this package) of the sub-commands, in the order --help lists them.
-COMMAND_MODULES = [
-    "toolchain",
-    "features_cmd",
-    "reproduce",
-    "benchmark",
-    "demo",
-    "fit",
-    "predict",
-    "evaluate",
-    "stan_data",
-]
+from ._parsers import add_command
+
+#: command name -> the module (in this package) that defines it, in the order --help lists them
+COMMANDS = {
+    "toolchain": "toolchain",
+    "features": "features_cmd",
+    "reproduce": "reproduce",
+    "benchmark": "benchmark",
+    "demo": "demo",
+    "fit": "fit",
+    "predict": "predict",
+    "evaluate": "evaluate",
+    "stan-data": "stan_data",
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,9 +44,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output (-v info, -vv debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(f"{__name__}.{name}").register(sub)
+    for name, module in COMMANDS.items():
+        command = importlib.import_module(f"{__name__}.{module}")
+        p = add_command(sub, name, help=command.HELP, description=command.DESCRIPTION,
+                        epilog=command.EPILOG)
+        p.set_defaults(func=getattr(command, "run", None) or _usage(p))
+        command.add_arguments(p)
     return parser
+
+
+def _usage(parser: argparse.ArgumentParser) -> Callable[[argparse.Namespace], int]:
+    """The ``func`` of a command that only groups sub-commands: its help, exit code 2."""
+    def run(args: argparse.Namespace) -> int:
+        parser.print_help()
+        return 2
+    return run
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -9,6 +10,11 @@ from pathlib import Path
 
 from . import _experiments as ex
 from ._parsers import add_command
+
+HELP = "the JAAD crossing benchmark of Kotseruba et al. (WACV 2021)"
+DESCRIPTION = ("Crossing prediction 1-2 s ahead on JAAD_beh / JAAD_all with the samples, "
+               "class weights and metrics of the PedestrianActionBenchmark; FLDCRF and "
+               "reference rows beside the published ones.")
 
 EPILOG = """examples:
   pystanfldcrf benchmark jaad-crossing --jobs 2                  # -> reports/benchmark/
@@ -18,13 +24,7 @@ EPILOG = """examples:
 """
 
 
-def register(subparsers) -> None:
-    p = add_command(
-        subparsers, "benchmark", help="the JAAD crossing benchmark of Kotseruba et al. (WACV 2021)",
-        description="Crossing prediction 1-2 s ahead on JAAD_beh / JAAD_all with the "
-                    "samples, class weights and metrics of the PedestrianActionBenchmark; "
-                    "FLDCRF and reference rows beside the published ones.",
-        epilog=EPILOG)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="task", metavar="TASK")
     j = add_command(sub, "jaad-crossing", help="JAAD crossing prediction (beh and all)",
                        epilog=EPILOG)
@@ -46,7 +46,6 @@ def register(subparsers) -> None:
                    help="keep the other subsets of an existing OUT/results.json (a report "
                         "made in pieces: --subset beh, then --subset all --merge)")
     j.set_defaults(func=ex.with_executor(run_crossing))
-    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
 def _previous(out: str, args) -> dict | None:

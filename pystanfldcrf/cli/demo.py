@@ -8,6 +8,17 @@ import shlex
 import sys
 from pathlib import Path
 
+HELP = "simulate NTU-style scenes, train FLDCRF, evaluate (no data needed)"
+DESCRIPTION = ("Simulate 35 crossing + 35 stopping scenes at 15 fps seen by two static "
+               "cameras, extract motion / spatial / vehicle-context features from the "
+               "rendered frames, noisy detections and calibration, cross-validate "
+               "FLDCRF-(mtn), -(mtn+spa) and -(mtn+spa+veh) with one fixed setting "
+               "(5-fold CV), print the accuracy per prediction window and write "
+               "results.json, plots and a README.md report. --full runs the paper's NTU "
+               "protocol instead (nested 5x4 CV over the paper's grid, selection by mt, "
+               "plus LSTM-(mtn+spa+veh) and, beyond the paper, FLDCRF-(mtn+spa+vta): "
+               "approaching vehicles and their times to arrival).")
+
 EPILOG = """examples:
   pystanfldcrf demo                          # a few minutes -> ./demo-output/
   pystanfldcrf demo --out reports/demo       # regenerate the committed demo report
@@ -17,19 +28,7 @@ EPILOG = """examples:
 """
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "demo", help="simulate NTU-style scenes, train FLDCRF, evaluate (no data needed)",
-        description="Simulate 35 crossing + 35 stopping scenes at 15 fps seen by two static "
-                    "cameras, extract motion / spatial / vehicle-context features from the "
-                    "rendered frames, noisy detections and calibration, cross-validate "
-                    "FLDCRF-(mtn), -(mtn+spa) and -(mtn+spa+veh) with one fixed setting "
-                    "(5-fold CV), print the accuracy per prediction window and write "
-                    "results.json, plots and a README.md report. --full runs the paper's NTU "
-                    "protocol instead (nested 5x4 CV over the paper's grid, selection by mt, "
-                    "plus LSTM-(mtn+spa+veh) and, beyond the paper, FLDCRF-(mtn+spa+vta): "
-                    "approaching vehicles and their times to arrival).",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of scenes, folds and fits")
     p.add_argument("--out", default=None,
                    help="output folder (default demo-output, with --full reports/simulated)")
@@ -55,7 +54,6 @@ def register(subparsers) -> None:
                         "fit comes again; the report then says how many were read)")
     p.add_argument("--jobs", type=int, default=2,
                    help="parallel processes for simulation and fits (default 2)")
-    p.set_defaults(func=run)
 
 
 def _describe(cfg) -> str:

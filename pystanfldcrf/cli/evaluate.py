@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pystanfldcrf.cli._parsers import add_command
 from pystanfldcrf.cli._table_commands import (
     add_feature_options,
     add_file_arguments,
@@ -28,6 +27,9 @@ from pystanfldcrf.cli._table_commands import (
 )
 from pystanfldcrf.cli.predict import sequence_proba
 from pystanfldcrf.frame_tables import SequenceTable, TableError, write_table
+
+HELP = "accuracy (vs time around events) of a fitted model on a table"
+DESCRIPTION = "Evaluate a model written by `pystanfldcrf fit` on a per-frame table."
 
 EPILOG = """examples:
   pystanfldcrf evaluate model.json test.csv -o eval/
@@ -45,12 +47,7 @@ OUTPUTS = ("results.json", "windows.csv", "frames.csv", "sequences.csv", "accura
            "probability.png", "sequences.png")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = add_command(
-        subparsers, "evaluate",
-        help="accuracy (vs time around events) of a fitted model on a table",
-        description="Evaluate a model written by `pystanfldcrf fit` on a per-frame table.",
-        epilog=EPILOG)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     add_file_arguments(p, model=True, output=("DIR", "output folder"))
     p.add_argument("--mode", choices=("filter", "smooth"), default="filter",
                    help="filter (online, the paper's; default) or smooth probabilities")
@@ -61,7 +58,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--name", default="FLDCRF", help="system name in results and plots")
     add_feature_options(p, from_model=True)
     add_table_options(p, events=True, defaults_from_model=True)
-    p.set_defaults(func=run)
 
 
 def _check_output_dir(path: str) -> Path:

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ._parsers import add_command
+HELP = "extract per-frame features of pedestrian tracks from a video"
+DESCRIPTION = ("Reads the video with OpenCV and writes the motion, location and "
+               "vehicle-context features of every pedestrian track as CSV.")
 
 EPILOG = """example:
   pystanfldcrf features clip.mp4 --detections clip_det.txt --calibration calib.json \\
@@ -25,12 +27,7 @@ def _classes(text: str) -> tuple[int, ...]:
             from exc
 
 
-def register(subparsers) -> None:
-    p = add_command(
-        subparsers, "features", help="extract per-frame features of pedestrian tracks from a video",
-        description="Reads the video with OpenCV and writes the motion, location and "
-                    "vehicle-context features of every pedestrian track as CSV.",
-        epilog=EPILOG)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("video", help="video file readable by OpenCV")
     p.add_argument("--detections", required=True, help="MOT-challenge detection CSV")
     p.add_argument("--calibration", help="calibration JSON (camera, depth lines, road mask)")
@@ -48,7 +45,6 @@ def register(subparsers) -> None:
     p.add_argument("--tau", type=int, default=10, help="motion window in frames (default 10)")
     p.add_argument("--method", choices=("paper", "pinhole"), default="paper",
                    help="lateral-motion method (default paper)")
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:

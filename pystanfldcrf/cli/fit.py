@@ -7,7 +7,6 @@ import sys
 import time
 import warnings
 
-from pystanfldcrf.cli._parsers import add_command
 from pystanfldcrf.cli._table_commands import (
     add_file_arguments,
     add_labelled_table_options,
@@ -19,6 +18,10 @@ from pystanfldcrf.cli._table_commands import (
     training_sequences,
 )
 from pystanfldcrf.frame_tables import check_output_path
+
+HELP = "train an FLDCRF on a per-frame table (CSV or Parquet)"
+DESCRIPTION = ("Train an FLDCRF with Stan's optimizer on a per-frame table and save it (a "
+               "versioned JSON file that also records the table's column names).")
 
 EPILOG = """examples:
   pystanfldcrf fit tracks.csv --prefix mtn_ --layers 2 --states 3 -o model.json
@@ -32,16 +35,10 @@ and predict writes back) and feature columns (default: every other column).
 """
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = add_command(
-        subparsers, "fit", help="train an FLDCRF on a per-frame table (CSV or Parquet)",
-        description="Train an FLDCRF with Stan's optimizer on a per-frame table and save "
-                    "it (a versioned JSON file that also records the table's column names).",
-        epilog=EPILOG)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     add_file_arguments(p, table="training table", output=("MODEL", "model file to write (JSON)"))
     add_labelled_table_options(p)
     add_training_options(p)
-    p.set_defaults(func=run)
 
 
 @reports_errors

@@ -6,7 +6,6 @@ import argparse
 
 import numpy as np
 
-from pystanfldcrf.cli._parsers import add_command
 from pystanfldcrf.cli._table_commands import (
     add_feature_options,
     add_file_arguments,
@@ -17,6 +16,10 @@ from pystanfldcrf.cli._table_commands import (
 from pystanfldcrf.frame_tables import check_output_path, predictions_frame, write_table
 
 PREDICT_MODES = ("filter", "smooth", "viterbi")
+
+HELP = "per-frame probabilities of a fitted model on a table"
+DESCRIPTION = ("Apply a model written by `pystanfldcrf fit` to a per-frame table and write "
+               "per-frame class probabilities and predicted labels.")
 
 EPILOG = """examples:
   pystanfldcrf predict model.json tracks.csv -o predictions.csv
@@ -29,19 +32,13 @@ hidden path, written with the smoothed probabilities.
 """
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = add_command(
-        subparsers, "predict", help="per-frame probabilities of a fitted model on a table",
-        description="Apply a model written by `pystanfldcrf fit` to a per-frame table and "
-                    "write per-frame class probabilities and predicted labels.",
-        epilog=EPILOG)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     add_file_arguments(p, model=True,
                        output=("OUT", "predictions table to write (.csv, .parquet)"))
     p.add_argument("--mode", choices=PREDICT_MODES, default="filter",
                    help="filter (default), smooth or viterbi")
     add_feature_options(p, from_model=True)
     add_table_options(p, defaults_from_model=True)
-    p.set_defaults(func=run)
 
 
 def sequence_proba(model, data, mode: str) -> list[np.ndarray]:

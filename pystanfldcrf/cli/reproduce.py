@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 
 from ..evaluation import records
 from . import _experiments as ex
 from ._parsers import add_command
+
+HELP = "reproduce the paper's experiments (JAAD)"
+DESCRIPTION = ("Reproduce the paper's JAAD experiment: sequence selection, nested "
+               "cross-validation of FLDCRF (and other model families), report.")
 
 EPILOG = """examples:
   pystanfldcrf reproduce jaad --jobs 2                 # full protocol -> reports/jaad/
@@ -19,12 +24,7 @@ EPILOG = """examples:
 """
 
 
-def register(subparsers) -> None:
-    p = add_command(
-        subparsers, "reproduce", help="reproduce the paper's experiments (JAAD)",
-        description="Reproduce the paper's JAAD experiment: sequence selection, nested "
-                    "cross-validation of FLDCRF (and other model families), report.",
-        epilog=EPILOG)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="dataset", metavar="DATASET")
     j = add_command(sub, "jaad", help="the JAAD benchmark", epilog=EPILOG)
     ex.add_experiment_options(
@@ -47,7 +47,6 @@ def register(subparsers) -> None:
                         "sequences, protocol, feature values and model code (a long run "
                         "in pieces)")
     j.set_defaults(func=ex.with_executor(run_jaad))
-    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
 def run_jaad(args) -> int:

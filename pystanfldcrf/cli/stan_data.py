@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 
 from pystanfldcrf import atomic
-from pystanfldcrf.cli._parsers import add_command
 from pystanfldcrf.cli._table_commands import (
     add_file_arguments,
     add_labelled_table_options,
@@ -21,6 +20,10 @@ from pystanfldcrf.cli._table_commands import (
     training_sequences,
 )
 from pystanfldcrf.frame_tables import TableError, check_output_path
+
+HELP = "write the Stan data file (JSON) for a per-frame table"
+DESCRIPTION = ("Write the data file the FLDCRF Stan program gets for a table, to run the "
+               "compiled program by hand (see `pystanfldcrf toolchain --path fldcrf`).")
 
 EPILOG = """examples:
   pystanfldcrf stan-data tracks.csv --prefix mtn_ --layers 2 --states 3 -o data.json
@@ -40,20 +43,13 @@ classes and settings are used.
 """
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = add_command(
-        subparsers, "stan-data", help="write the Stan data file (JSON) for a per-frame table",
-        description="Write the data file the FLDCRF Stan program gets for a table, to run "
-                    "the compiled program by hand (see `pystanfldcrf toolchain --path "
-                    "fldcrf`).",
-        epilog=EPILOG)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     add_file_arguments(p, table="labelled per-frame table",
                        output=("DATA.json", "data file to write (JSON)"))
     p.add_argument("--model", default=None, metavar="MODEL",
                    help="a model from `pystanfldcrf fit`: use its settings, feature columns, "
                         "classes and standardisation (the model options are then ignored)")
     add_labelled_table_options(p)
-    p.set_defaults(func=run)
 
 
 @reports_errors

@@ -8,9 +8,14 @@ import sys
 
 from pystanfldcrf import stan_wheels, toolchain
 
-from ._parsers import add_command
+HELP = "show, install or build the Stan toolchain"
+DESCRIPTION = ("Show which Stan toolchain compiles programs here (a real CmdStan, or the "
+               "offline build from an httpstan wheel's C++ parts) and which Stan versions "
+               "are installed, install another Stan version, build the front end, or print "
+               "the executable of a Stan program. The default Stan version is the newest "
+               "installed one (or $PYSTANFLDCRF_STAN_VERSION).")
 
-EXAMPLES = """examples:
+EPILOG = """examples:
   pystanfldcrf toolchain                    # which toolchain, Stan version, cache folder
   pystanfldcrf toolchain --install 2.39     # fetch Stan 2.39 (httpstan 4.17.0's C++ parts)
   pystanfldcrf toolchain --build            # compile the C++ front end ahead of time
@@ -18,15 +23,7 @@ EXAMPLES = """examples:
 """
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = add_command(
-        subparsers, "toolchain", help="show, install or build the Stan toolchain",
-        description="Show which Stan toolchain compiles programs here (a real CmdStan, or "
-                    "the offline build from an httpstan wheel's C++ parts) and which Stan "
-                    "versions are installed, install another Stan version, build the front "
-                    "end, or print the executable of a Stan program. The default Stan "
-                    "version is the newest installed one (or $PYSTANFLDCRF_STAN_VERSION).",
-        epilog=EXAMPLES)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--install", metavar="VERSION", choices=sorted(stan_wheels.WHEELS),
                    help="download the httpstan wheel of this Stan version from the package "
                         "index into the build cache (choices: %(choices)s)")
@@ -39,7 +36,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="a Stan file or a shipped program name (e.g. fldcrf): compile it if "
                         "needed and print the executable's path")
     p.add_argument("--force", action="store_true", help="rebuild (or reinstall) even if cached")
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
