@@ -349,3 +349,40 @@ def test_the_stan_version_variable_is_checked(monkeypatch):
     monkeypatch.setenv("PYSTANFLDCRF_STAN_VERSION", "newest")
     with pytest.raises(ValueError, match="PYSTANFLDCRF_STAN_VERSION must be a Stan version"):
         toolchain.info()
+
+
+def test_front_end_writes_cmdstans_config_and_metric_json(model, data, tmp_path):
+    """The files cmdstanpy 2 reads besides the CSV: FILE_config.json (output
+    save_cmdstan_config=1) in CmdStan's layout and FILE_metric.json (adapt save_metric=1)."""
+    (tmp_path / "d.json").write_text(json.dumps(data))
+    csv = tmp_path / "run.csv"
+    cmd = [model.exe_file, "id=3", "random", "seed=5", "data", f"file={tmp_path / 'd.json'}",
+           "output", f"file={csv}", "save_cmdstan_config=1", "method=sample",
+           "num_samples=40", "num_warmup=60", "thin=2", "algorithm=hmc", "engine=nuts",
+           "max_depth=7", "metric=dense_e", "adapt", "engaged=1", "save_metric=1"]
+    subprocess.run(cmd, capture_output=True, text=True, check=True)
+    config = json.loads((tmp_path / "run_config.json").read_text())
+    major, minor, patch = toolchain.info().stan_version.split(".")
+    assert (config["stan_major_version"], config["stan_minor_version"],
+            config["stan_patch_version"]) == (major, minor, patch)
+    assert config["model_name"] == "normal_mean_model" and config["id"] == 3
+    method = config["method"]
+    assert method["value"] == "sample"
+    sample = method["sample"]
+    assert (sample["num_samples"], sample["num_warmup"], sample["thin"]) == (40, 60, 2)
+    assert sample["save_warmup"] is False and sample["adapt"]["save_metric"] is True
+    hmc = sample["algorithm"]["hmc"]
+    assert sample["algorithm"]["value"] == "hmc" and hmc["engine"]["nuts"]["max_depth"] == 7
+    assert hmc["metric"]["value"] == "dense_e"
+    assert config["random"]["seed"] == 5 and config["output"]["file"] == str(csv)
+    metric = json.loads((tmp_path / "run_metric.json").read_text())
+    assert metric["metric_type"] == "dense_e" and metric["stepsize"] > 0
+    inv = np.asarray(metric["inv_metric"])
+    assert inv.shape == (2, 2) and np.allclose(inv, inv.T)   # mu and log s: 2 x 2, symmetric
+    # the CSV's own adaptation block holds the same step size
+    step = [line for line in csv.read_text().splitlines() if line.startswith("# Step size")]
+    assert float(step[0].split("=")[1]) == pytest.approx(metric["stepsize"], rel=1e-5)
+    # as in CmdStan, a metric can only be saved when it is adapted
+    bad = subprocess.run([*cmd[:-2], "engaged=0", "save_metric=1"], capture_output=True,
+                         text=True)
+    assert bad.returncode == 64 and "adaptation is engaged" in bad.stderr
