@@ -170,10 +170,10 @@ def find_program(name: str | os.PathLike[str]) -> Path:
                             f"{sorted(p.stem for p in stan_dir().glob('*.stan'))})")
 
 
-def _wheel(stan_version: str | None = None) -> StanWheel:
+def _wheel(stan_version: str | None = None, *, install_missing: bool = True) -> StanWheel:
     """The wheel toolchain to build with (:func:`pystanfldcrf.stan_wheels.select`)."""
     try:
-        return stan_wheels.select(stan_version)
+        return stan_wheels.select(stan_version, install_missing=install_missing)
     except RuntimeError as exc:
         if not stan_wheels.available() and importlib.util.find_spec("httpstan") is None:
             raise RuntimeError("httpstan is not installed: `pip install httpstan==4.13.0` "
@@ -293,7 +293,7 @@ def info(stan_version: str | None = None) -> ToolchainInfo:
         version = _cmdstan_version(real)
         return ToolchainInfo("cmdstan", version or "unknown", cache_dir(), cmdstan_path=real,
                              cmdstan_version=version)
-    wheel = _wheel(stan_version)
+    wheel = _wheel(stan_version, install_missing=False)   # describing never downloads
     flags = arch_flags()
     code = (f"{' '.join(flags)} (CPU {cpu_identity()})" if flags
             else "portable (PYSTANFLDCRF_PORTABLE=1)")

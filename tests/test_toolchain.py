@@ -386,3 +386,20 @@ def test_front_end_writes_cmdstans_config_and_metric_json(model, data, tmp_path)
     bad = subprocess.run([*cmd[:-2], "engaged=0", "save_metric=1"], capture_output=True,
                          text=True)
     assert bad.returncode == 64 and "adaptation is engaged" in bad.stderr
+
+
+def test_cmdstanpy2_never_gets_an_older_stan(monkeypatch, tmp_path):
+    """Under cmdstanpy 2 (which refuses Stan < 2.37) the default skips Stan 2.35, asking for
+    it is a clear error, and describing the toolchain never downloads one."""
+    from pystanfldcrf import stan_wheels
+
+    monkeypatch.setattr(cmdstanpy_compat, "MAJOR", 2)
+    monkeypatch.setenv("PYSTANFLDCRF_CACHE", str(tmp_path / "empty"))   # no 2.39 here
+    monkeypatch.delenv("PYSTANFLDCRF_STAN_VERSION", raising=False)
+    with pytest.raises(RuntimeError, match="toolchain --install 2.39"):
+        stan_wheels.select(install_missing=False)
+    with pytest.raises(RuntimeError, match="no Stan toolchain that cmdstanpy 2 runs"):
+        toolchain.info()
+    with pytest.raises(RuntimeError, match="runs only Stan 2.37 or later, but Stan 2.35.0"):
+        stan_wheels.select("2.35")
+    assert not (tmp_path / "empty" / "toolchains").exists()

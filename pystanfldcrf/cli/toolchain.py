@@ -53,12 +53,15 @@ def run(args: argparse.Namespace) -> int:
             print(model.exe_file)
             return 0
         if args.build:
-            current = toolchain.info(version)
-            if current.toolchain == "cmdstan":
+            try:
+                current = toolchain.info(version)
+            except RuntimeError:   # no usable Stan yet: build_frontend installs it
+                current = None
+            if current is not None and current.toolchain == "cmdstan":
                 print(f"Using CmdStan at {current.cmdstan_path}: nothing to build.")
             else:
-                print(f"Building the Stan {current.stan_version} front end (about a minute "
-                      "the first time)...", flush=True)
+                print("Building the Stan front end (about a minute the first time)...",
+                      flush=True)
                 obj = toolchain.build_frontend(force=args.force, stan_version=version)
                 print(f"front end: {obj}")
         print(toolchain.info(version))
