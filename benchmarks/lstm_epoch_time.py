@@ -47,10 +47,10 @@ def jaad_problem(root: str | None) -> tuple[list[np.ndarray], list[np.ndarray]] 
     """The paper's draw of JAAD sequences with the mtn+veh features, or None without data."""
     try:
         from pystanfldcrf.experiments.jaad import protocol as jp
-        from pystanfldcrf.experiments.jaad.features import cv_data
+        from pystanfldcrf.experiments.jaad.features import jaad_cv_data
 
         prep = jp.prepare_sequences(root, "paper", False, 0)
-        data, _ = cv_data(prep.sequences, "mtn+veh", prep.tables)
+        data, _ = jaad_cv_data(prep.sequences, "mtn+veh", prep.tables)
     except (FileNotFoundError, ValueError, ImportError) as exc:
         print(f"JAAD sequences not available ({exc}); synthetic problem only")
         return None

@@ -73,8 +73,8 @@ def test_system_columns_put_the_speeds_after_the_motion_columns(jaad_sequences):
 def test_cv_data_history_is_the_track_before_each_sequence(jaad_sequences):
     seqs = [s for s in jaad_sequences if s.start > R.MIN_HISTORY] + jaad_sequences[:2]
     tables: dict = {}
-    data, cols = jf.cv_data(seqs, "mtn+veh", tables, filter_from="track")
-    cold, _ = jf.cv_data(seqs, "mtn+veh", tables, filter_from="sequence")
+    data, cols = jf.jaad_cv_data(seqs, "mtn+veh", tables, filter_from="track")
+    cold, _ = jf.jaad_cv_data(seqs, "mtn+veh", tables, filter_from="sequence")
     assert cold.history is None
     for i, s in enumerate(seqs):
         full = tables[s.id][cols].to_numpy(float)
@@ -83,4 +83,4 @@ def test_cv_data_history_is_the_track_before_each_sequence(jaad_sequences):
         np.testing.assert_array_equal(data.X[i], cold.X[i])
         assert len(data.X[i]) == len(data.y[i]) == s.n_frames
     with pytest.raises(ValueError, match="filter_from"):
-        jf.cv_data(seqs, "mtn", tables, filter_from="video")
+        jf.jaad_cv_data(seqs, "mtn", tables, filter_from="video")

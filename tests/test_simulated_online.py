@@ -23,7 +23,7 @@ from pystanfldcrf.evaluation.records import (
     save_record,
 )
 from pystanfldcrf.experiments.ntu_sim import ExperimentConfig, FeatureConstruction, scene_features
-from pystanfldcrf.experiments.ntu_sim.experiment import cv_data
+from pystanfldcrf.experiments.ntu_sim.experiment import ntu_cv_data
 from pystanfldcrf.experiments.ntu_sim.scenes import (
     OFFLINE_CONSTRUCTION,
     scene_record,
@@ -152,7 +152,7 @@ def test_a_sequence_starts_at_the_first_detection(occluded_start):
     # the sequence is the scene cut at its first detection, built from nothing before it
     pd.testing.assert_frame_equal(rec.table, scene_features(_cut_by_hand(s, k)))
     # trained and scored on the sequence's frames only: no frame before the detection
-    data, _ = cv_data([rec], "mtn+spa+veh")
+    data, _ = ntu_cv_data([rec], "mtn+spa+veh")
     assert len(data.X[0]) == s.n_frames - k and data.events == [s.event_frame - k]
     np.testing.assert_array_equal(data.y[0], training_labels("standing", s.n_frames - k,
                                                              s.event_frame - k, 30))

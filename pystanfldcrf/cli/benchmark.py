@@ -72,7 +72,7 @@ def _previous(out: str, args) -> dict | None:
 def run_crossing(args) -> int:
     from tqdm import tqdm
 
-    from pystanfldcrf.experiments.crossing_benchmark.report import write_report
+    from pystanfldcrf.experiments.crossing_benchmark.report import write_benchmark_report
     from pystanfldcrf.experiments.crossing_benchmark.run import BENCHMARK_SYSTEMS, run_benchmark
 
     from ..machine import machine_description
@@ -122,7 +122,7 @@ def run_crossing(args) -> int:
             doc["subsets"].update(part["subsets"])
             doc["wall_seconds"] = doc.get("wall_seconds", 0.0) + part["wall_seconds"]
         doc["executor"] = args.executor.name
-        readme = write_report(out, doc, command, machine_description())
+        readme = write_benchmark_report(out, doc, command, machine_description())
     for subset, res in doc["subsets"].items():
         print(f"JAAD_{subset}: " + ", ".join(f"{k} {v['samples']} samples"
                                              for k, v in res["counts"].items()))

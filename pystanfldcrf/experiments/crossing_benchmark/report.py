@@ -98,7 +98,7 @@ def protocol_text() -> list[str]:
     ]
 
 
-def write_report(out: str | os.PathLike, doc: dict, command: str, machine: str) -> Path:
+def write_benchmark_report(out: str | os.PathLike, doc: dict, command: str, machine: str) -> Path:
     """Write results.json and README.md under ``out``; returns the README path."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -313,4 +313,4 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["PAPER", "PAPER_TRACKS", "PUBLISHED_PCPA", "PUBLISHED_TABLE2", "write_report"]
+__all__ = ["PAPER", "PAPER_TRACKS", "PUBLISHED_PCPA", "PUBLISHED_TABLE2", "write_benchmark_report"]

@@ -31,7 +31,7 @@ so the motion window has history at the sequence start:
 - ``sta`` (beyond the paper): ped_crossing, ped_sign, stop_sign, traffic light one-hot.
 
 History (:data:`FILTER_FROM` = "track"): the online predictors filter from the track's
-first sampled frame, so :func:`cv_data` gives every sequence the features of its track
+first sampled frame, so :func:`jaad_cv_data` gives every sequence the features of its track
 before its first frame as ``CVData.history`` (see :mod:`..evaluation.protocol`); "sequence"
 starts them cold at the sequence's first frame.
 
@@ -171,7 +171,7 @@ def sequence_features(seq: JAADSequence, feature_set: str,
     return (x, cols, values[:seq.start]) if history else (x, cols)
 
 
-def cv_data(sequences: list[JAADSequence], feature_set: str,
+def jaad_cv_data(sequences: list[JAADSequence], feature_set: str,
             tables: dict[str, pd.DataFrame] | None = None,
             pred_ahead: int = PRED_AHEAD, *, filter_from: str | None = None,
             lateral_speeds: bool | None = None) -> tuple[CVData, list[str]]:

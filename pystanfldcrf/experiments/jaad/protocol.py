@@ -39,7 +39,7 @@ from .features import (
     LATERAL_SPEEDS,
     MOTION_METHOD,
     MOTION_ORIENTATION,
-    cv_data,
+    jaad_cv_data,
 )
 from .loader import load_jaad
 
@@ -106,7 +106,7 @@ def run_system(prep: PreparedSequences, model: str, feature_set: str, *, jobs: i
                selection: str = "mt", executor=None) -> tuple[NestedCVResult, list[str]]:
     """Features of ``feature_set`` + the nested CV of family ``model``; (result, columns).
     ``executor``: where the fits run (:mod:`..evaluation.executors`; default from jobs)."""
-    data, cols = cv_data(prep.sequences, feature_set, prep.tables)
+    data, cols = jaad_cv_data(prep.sequences, feature_set, prep.tables)
     proto = QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL
     family = get_family(model, **(default_family_kwargs(model) if family_kwargs is None
                                   else family_kwargs))
@@ -146,7 +146,7 @@ def system_fingerprint(prep: PreparedSequences, model: str, feature_set: str, se
     (every sequence's features, history and training labels) and the model code."""
     from pystanfldcrf import __version__
 
-    data, cols = cv_data(prep.sequences, feature_set, prep.tables)
+    data, cols = jaad_cv_data(prep.sequences, feature_set, prep.tables)
     values = array_digest([*data.X, *data.y, *(data.history or [])])
     proto = dict(QUICK_PROTOCOL if prep.quick else FULL_PROTOCOL, quick=prep.quick, seed=seed,
                  grid=get_family(model).settings(prep.quick),

@@ -4,7 +4,7 @@ reported, one after the other.
 :func:`run_systems` runs the stages of :mod:`.protocol` for each system of a
 :class:`RunSettings`: with ``resume`` it reuses the system's record in ``OUT/systems/``
 when its fingerprint matches (:mod:`..evaluation.records`), else it runs the nested CV and
-saves the record; after every system it rewrites the report (:func:`.report.write_report`),
+saves the record; after every system it rewrites the report (:func:`.report.write_jaad_report`),
 so a long run keeps what it has. It yields a :class:`SystemRun` per system, for the caller
 to show; it prints nothing. Errors: ImportError (a model family's extra is missing),
 ValueError (among them :class:`..evaluation.records.RecordMismatch`: a record made with
@@ -26,7 +26,7 @@ from pystanfldcrf.evaluation.results import system_name
 
 from . import protocol
 from .protocol import PreparedSequences
-from .report import write_report
+from .report import write_jaad_report
 
 
 def default_out(quick: bool) -> str:
@@ -98,7 +98,7 @@ def run_systems(prep: PreparedSequences, settings: RunSettings, executor: FitExe
             description = protocol.protocol_description(
                 prep, settings.models, settings.systems, settings.seed, settings.jobs,
                 settings.command, settings.selection)
-            readme = write_report(settings.out, prep, description, results, scored, wall)
+            readme = write_jaad_report(settings.out, prep, description, results, scored, wall)
             yield SystemRun(name, results[name], scored[name], run, cached is not None,
                             records.record_path(settings.out, name), readme, wall)
 

@@ -1,7 +1,7 @@
 """Vehicle context (ncl, ncr, nclf, ncrf) merged from several calibrated static cameras.
 
 Per camera, from its observable outputs only: the pedestrian's detected boxes (smoothed
-and gap-filled as for the motion features, :data:`GAP_FILL`), the vehicles' detected boxes,
+and gap-filled as for the motion features, :data:`NTU_GAP_FILL`), the vehicles' detected boxes,
 the depth-line calibration and the rendered frames. Every number of frame t reads frames
 up to t only: a missed pedestrian box is the Kalman filter's prediction (not an
 interpolation towards the next detection), a camera places no vehicle before its own
@@ -65,7 +65,7 @@ DEPTH_MODEL = "projective"
 #: "predict" (online: the Kalman filter's constant-velocity prediction for at most 15
 #: frames, then held; the library's default). "interpolate", the fill of the simulator
 #: reports before, reads the frame where the pedestrian is detected again.
-GAP_FILL = "predict"
+NTU_GAP_FILL = "predict"
 #: the vehicles' speed proxy in a sequence's first frame, which has no frame before it:
 #: "zero" (online: no motion measured yet) or "next" (the flow from frame 0 to frame 1,
 #: the simulator reports' before: it reads frame 1)
@@ -127,7 +127,7 @@ def camera_vehicle_offsets(view: CameraView, fps: float = 15.0, *,
                            first_flow: str | None = None) -> CameraOffsets:
     """Offsets of the vehicles one camera sees (see :class:`CameraOffsets`), from its
     detections and depth lines only (``fps``: frame rate, for the tracks' velocities).
-    Needs the rendered frames (for the flow). ``gap_fill`` (default :data:`GAP_FILL`) fills
+    Needs the rendered frames (for the flow). ``gap_fill`` (default :data:`NTU_GAP_FILL`) fills
     the pedestrian's missed boxes; ``start`` (:data:`CAMERA_STARTS`) says what the camera
     measures before its first detection of the pedestrian (a camera that never detects
     the pedestrian measures no offsets with "detection"); ``first_flow``: frame 0's speed
@@ -146,7 +146,7 @@ def camera_vehicle_offsets(view: CameraView, fps: float = 15.0, *,
     observed = np.asarray(view.ped_observed, bool)
     if observed.any() or start == "scene":  # (smooth_track raises without a detection)
         ped = smooth_track(view.ped_boxes, observed,
-                           gap_fill=GAP_FILL if gap_fill is None else gap_fill)
+                           gap_fill=NTU_GAP_FILL if gap_fill is None else gap_fill)
     else:
         ped = np.full((n, 4), np.nan)
     first = int(np.argmax(observed)) if observed.any() else n
@@ -313,7 +313,7 @@ def time_to_arrival(per_camera: list[CameraOffsets]) -> np.ndarray:
     return out
 
 
-__all__ = ["CAMERA_STARTS", "DEPTH_MODEL", "FIRST_FLOW", "FIRST_FLOWS", "GAP_FILL",
+__all__ = ["CAMERA_STARTS", "DEPTH_MODEL", "FIRST_FLOW", "FIRST_FLOWS", "NTU_GAP_FILL",
            "MAX_TIME_TO_ARRIVAL", "VEHICLE_CHOICES", "VEHICLE_COLUMNS",
            "CameraOffsets", "camera_vehicle_offsets", "depth_lines", "link_tracks",
            "merged_vehicle_context", "time_to_arrival", "track_velocities"]

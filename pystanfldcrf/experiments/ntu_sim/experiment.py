@@ -150,7 +150,7 @@ def family_of(model: str, cfg: ExperimentConfig):
     return get_family(model)
 
 
-def cv_data(records: list[SceneRecord], feature_set: str, pred_ahead: int = 30,
+def ntu_cv_data(records: list[SceneRecord], feature_set: str, pred_ahead: int = 30,
             fps: float = 15.0) -> tuple[CVData, list[str]]:
     """Sequences of one feature set for the protocol (each scene is its own group) and the
     feature columns."""
@@ -204,7 +204,7 @@ def run_system(records: list[SceneRecord], model: str, feature_set: str,
     from pystanfldcrf import __version__
 
     name = system_name(model, feature_set)
-    data, cols = cv_data(records, feature_set, cfg.pred_ahead)
+    data, cols = ntu_cv_data(records, feature_set, cfg.pred_ahead)
     grid = cfg.grid(model)
     key = fingerprint(version=__version__, sequence_ids=data.ids,
                       protocol=dict(cfg.protocol(), grid=grid, data=data_hash(data)),
@@ -255,5 +255,5 @@ def simulation_parameters(sim: SimulationConfig) -> dict:
 
 __all__ = ["DEMO_SETTING", "GROUPS", "NTU_MT_WINDOW", "NTU_SYSTEMS", "PAPER_FLDCRF_SYSTEMS",
            "SIM_TRANSITION_SIGMA2", "ExperimentConfig", "SystemRun", "compile_fldcrf",
-           "cv_data", "data_hash", "family_of", "fldcrf_sigma2", "run_order", "run_system",
+           "ntu_cv_data", "data_hash", "family_of", "fldcrf_sigma2", "run_order", "run_system",
            "simulation_parameters"]

@@ -78,13 +78,13 @@ def run_experiment(cfg: ExperimentConfig, out_dir: str | os.PathLike, *,
         runs[run.name] = run
         if on_system:
             on_system(run)
-        payload = write_report(out, cfg, sim, records, runs, probe, t_sim, t_compile,
+        payload = write_ntu_report(out, cfg, sim, records, runs, probe, t_sim, t_compile,
                                time.perf_counter() - t0, command)
     logger.info("simulated experiment done in %.1f s", time.perf_counter() - t0)
     return payload
 
 
-def write_report(out: Path, cfg: ExperimentConfig, sim: SimulationConfig,
+def write_ntu_report(out: Path, cfg: ExperimentConfig, sim: SimulationConfig,
                  records: list[SceneRecord], runs: dict[str, SystemRun], probe: dict,
                  t_sim: float, t_compile: float, wall: float, command: str) -> dict:
     """results.json, figures and README.md of the systems run so far (report order)."""
@@ -144,4 +144,4 @@ def write_report(out: Path, cfg: ExperimentConfig, sim: SimulationConfig,
     return payload
 
 
-__all__ = ["run_experiment", "write_report"]
+__all__ = ["run_experiment", "write_ntu_report"]

@@ -53,7 +53,7 @@ from pystanfldcrf.simulator import CAMERA_NAMES, RoadLayout, Scene, SimulationCo
 from .context import (
     FIRST_FLOW,
     FIRST_FLOWS,
-    GAP_FILL,
+    NTU_GAP_FILL,
     camera_vehicle_offsets,
     merged_vehicle_context,
     time_to_arrival,
@@ -79,7 +79,7 @@ class FeatureConstruction:
     (``smooth_track``'s), ``track_start`` (:data:`SEQUENCE_STARTS`) and ``first_flow``, frame
     0's vehicle speed proxy (:data:`pystanfldcrf.experiments.ntu_sim.context.FIRST_FLOWS`)."""
 
-    gap_fill: str = GAP_FILL
+    gap_fill: str = NTU_GAP_FILL
     track_start: str = SEQUENCE_START
     first_flow: str = FIRST_FLOW
 

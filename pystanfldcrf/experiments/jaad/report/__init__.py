@@ -1,6 +1,6 @@
 """The JAAD report: results.json, the figures and README.md of one output folder.
 
-:func:`write_report` is the entry point. Its parts, each with one job:
+:func:`write_jaad_report` is the entry point. Its parts, each with one job:
 
 - :mod:`.paper`: the paper's published JAAD figures (``PAPER_NUMBERS``), shown beside ours;
 - :mod:`.analysis`: what the report computes beyond the window tables (accuracy by track
@@ -28,7 +28,7 @@ from .replication import load_replication
 from .sections import markdown
 
 
-def write_report(out: str | os.PathLike, prep: PreparedSequences, protocol: dict,
+def write_jaad_report(out: str | os.PathLike, prep: PreparedSequences, protocol: dict,
                  systems: dict[str, dict], scored: dict, wall_seconds: float) -> Path:
     """results.json, plots and README.md under ``out``; returns the README path."""
     out = Path(out)
@@ -62,4 +62,4 @@ def write_report(out: str | os.PathLike, prep: PreparedSequences, protocol: dict
     return out / "README.md"
 
 
-__all__ = ["write_report"]
+__all__ = ["write_jaad_report"]

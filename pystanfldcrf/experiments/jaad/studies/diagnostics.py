@@ -89,7 +89,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pystanfldcrf import FLDCRF, atomic
+from pystanfldcrf import FLDCRF
 from pystanfldcrf.evaluation import (
     CROSSING,
     NOT_CROSSING,
@@ -119,7 +119,7 @@ from pystanfldcrf.experiments.jaad.report import analysis as ja
 from pystanfldcrf.experiments.jaad.report import rows as jt
 from pystanfldcrf.experiments.jaad.rules import TRACK_STARTS
 from pystanfldcrf.experiments.jaad.studies import study_parser
-from pystanfldcrf.experiments.reporting import fmt
+from pystanfldcrf.experiments.reporting import fmt, publish
 from pystanfldcrf.features import (
     EGO_COLUMNS,
     GAP_FILLS,
@@ -238,12 +238,6 @@ def inner_summary(seqs, plan, preds, starts) -> dict:
                      for b in ja.AGE_BINS
                      if any(b in s["ages"].get(t, {}) for s in per_outer)}
                  for t in SEQUENCE_TYPES}}
-
-
-def write_report(out: Path, lines: list[str]) -> None:
-    """Write a report's lines to ``out`` atomically (its folder made if needed)."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic.write_text(out, "\n".join(lines))
 
 
 def drift_stats(seqs, tables: dict) -> dict:
@@ -430,9 +424,9 @@ def main(argv: list[str] | None = None) -> int:
             ("training-label oracle", summary(scored_of(seqs, [np.eye(2)[s.labels()]
                                                              for s in seqs]), starts))]
     wall = time.perf_counter() - t_start
-    lines = report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs,
+    lines = _report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs,
                    shared)
-    write_report(args.out, lines)
+    publish(args.out, lines)
     print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
     return 0
 
@@ -564,7 +558,7 @@ def training_design(args, seqs, plan, layers, states, starts, t_start) -> int:
               f"{_key_text(first).replace(' | ', ', ')} (larger spread "
               f"{max(results[first]['spread'].values()):.1f}, balanced "
               f"{results[first]['balanced']:.1f} %).", ""]
-    write_report(args.out, lines)
+    publish(args.out, lines)
     print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
     return 0
 
@@ -619,7 +613,7 @@ def dynamics(args, seqs, plan, layers, states) -> int:
               "0.34 -> 0.79, reports/jaad/studies/training_design.md). The systems filter from the "
               "track's first frame (`jaad.features.FILTER_FROM`), so a sequence's first "
               "scored frame is not the filter's first frame.", ""]
-    write_report(args.out, lines)
+    publish(args.out, lines)
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
@@ -646,7 +640,7 @@ def drift_only(args, seqs, t_start) -> int:
                 lines.append(f"| {name} | {typ} | " + " | ".join(
                     f"{bins[b]:.2f}" if b in bins else "-" for b in ja.AGE_BINS) + " |")
     lines += ["", f"({(time.perf_counter() - t_start) / 60:.1f} min)", ""]
-    write_report(args.out, lines)
+    publish(args.out, lines)
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
@@ -760,7 +754,7 @@ def context_drift(args, seqs, t_start) -> int:
                       *header, *context_rows(df, "crossing", (True, False)), "",
                       *context_summary(df), ""]
     lines += [f"({(time.perf_counter() - t_start) / 60:.1f} min)", ""]
-    write_report(args.out, lines)
+    publish(args.out, lines)
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
@@ -789,7 +783,7 @@ def context_summary(df: pd.DataFrame) -> list[str]:
                   + ", ".join(within_bin_gaps(df)) + "."]
 
 
-def report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs, shared
+def _report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs, shared
            ) -> list[str]:
     seqs = prep.sequences
     current = vname(MOTION_METHOD, MOTION_ORIENTATION, JAAD_TRANSITION_SIGMA2)
@@ -982,7 +976,7 @@ def finish_round(args, lines: list[str], results: dict, chosen, eligible, heads:
     lines += ["", f"Chosen: **{_choice_depth_text(chosen).replace(' | ', ', ')}** (larger "
               f"spread {max(results[chosen]['spread'].values()):.1f}, balanced "
               f"{results[chosen]['balanced']:.1f} %).", ""]
-    write_report(args.out, lines)
+    publish(args.out, lines)
     print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
     return 0
 

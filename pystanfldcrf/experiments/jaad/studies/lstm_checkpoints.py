@@ -25,7 +25,7 @@ from pystanfldcrf.evaluation import (
     window_table,
 )
 from pystanfldcrf.experiments.jaad import protocol as jp
-from pystanfldcrf.experiments.jaad.features import cv_data
+from pystanfldcrf.experiments.jaad.features import jaad_cv_data
 from pystanfldcrf.experiments.jaad.studies import study_parser
 from pystanfldcrf.experiments.reporting import publish
 
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("pystanfldcrf.features").setLevel(logging.ERROR)
     t_start = time.perf_counter()
     prep = jp.prepare_sequences(args.jaad, "paper", False, 0)
-    data, _ = cv_data(prep.sequences, "mtn+veh", prep.tables)
+    data, _ = jaad_cv_data(prep.sequences, "mtn+veh", prep.tables)
     fold = nested_folds(data.groups, data.types, 5, 4, 0)[0]
     tr, te = data.subset(fold.train), data.subset(fold.test)
     lines = [

@@ -39,6 +39,7 @@ from pystanfldcrf.experiments.jaad.report import analysis as ja
 from pystanfldcrf.experiments.jaad.report.sections import lean_table
 from pystanfldcrf.experiments.jaad.studies import diagnostics as jd
 from pystanfldcrf.experiments.jaad.studies import study_parser
+from pystanfldcrf.experiments.reporting import publish
 from pystanfldcrf.features import EGO_COLUMNS
 from pystanfldcrf.machine import machine_description
 
@@ -162,7 +163,7 @@ def round_main(argv: list[str] | None, doc: str, module: str, title: str, defaul
     lines += ["", f"Chosen by the rule: **{chosen}** (mean balanced "
               f"{mean[chosen]['balanced']:.1f} %, larger spread "
               f"{max(mean[chosen]['spread'].values()):.1f}).{floor}", ""]
-    jd.write_report(args.out, lines)
+    publish(args.out, lines)
     print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
     return 0
 

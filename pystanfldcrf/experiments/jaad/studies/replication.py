@@ -310,7 +310,7 @@ def design_text(design: dict) -> str:
             f"`{family['sequence_weights']}`")
 
 
-def report(runs: dict, command: str, committed: Path, quick: bool = False,
+def _report(runs: dict, command: str, committed: Path, quick: bool = False,
            design_ids: list[str] | None = None) -> list[str]:
     lines = ["# JAAD: the committed design on other draws and folds", "",
              *(["**Quick smoke run (reduced protocol and sequences): not the report.**", ""]
@@ -382,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
         ordered = dict(sorted(runs.items(), key=lambda kv: (kv[1]["mode"] != "paper",
                                                            kv[1]["seed"])))
         atomic.write_text(store, json.dumps({"command": command, "runs": ordered}, indent=1))
-        lines = report(ordered, command, args.out.parent / "results.json", args.quick,
+        lines = _report(ordered, command, args.out.parent / "results.json", args.quick,
                        design_ids)
         plot_binned_accuracy({k: r["systems"][MAIN]["ages"] for k, r in ordered.items()},
                              AGE_BINS, args.out.with_name(PLOT_NAME),

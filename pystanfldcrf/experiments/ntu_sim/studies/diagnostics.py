@@ -291,7 +291,7 @@ def _fit(args):
     return r.proba["final"], r.classes, r.train_seconds
 
 
-def cv_data(recs: list[dict], feature_set: str, context: str) -> CVData:
+def _cv_data(recs: list[dict], feature_set: str, context: str) -> CVData:
     X, y = [], []
     for r in recs:
         tab = r["table"]
@@ -305,7 +305,7 @@ def cv_data(recs: list[dict], feature_set: str, context: str) -> CVData:
 def inner_cv(recs: list[dict], feature_set: str, context: str, transition: float, seed: int,
              jobs: int) -> dict:
     """Mean inner-validation mt (and inner stopping lead) over the 5 outer training parts."""
-    data = cv_data(recs, feature_set, context)
+    data = _cv_data(recs, feature_set, context)
     plan = nested_folds(data.groups, data.types, 5, 4, seed)
     tasks, keys = [], []
     for fold in plan:
@@ -421,7 +421,7 @@ def summary_lines(per: dict, pr: dict, sel: dict | None) -> list[str]:
     return out + [""]
 
 
-def report(per: dict, pr: dict, sel: dict | None, command: str, wall: float,
+def _report(per: dict, pr: dict, sel: dict | None, command: str, wall: float,
            load: tuple) -> str:
     parts = ["# Simulated NTU: why the vehicle context does (not) advance the FLDCRF's "
              "prediction of stopping", "",
@@ -518,7 +518,7 @@ def main(argv=None) -> int:
     sel = None if args.no_selection else selection(recs, args.seed, args.jobs, log)
     command = "python -m pystanfldcrf.experiments.ntu_sim.studies.diagnostics " + " ".join(
         argv if argv is not None else sys.argv[1:])
-    text = report(per, pr, sel, command.strip(), time.perf_counter() - t0, os.getloadavg())
+    text = _report(per, pr, sel, command.strip(), time.perf_counter() - t0, os.getloadavg())
     publish(args.out, text)
     print(text)
     return 0
