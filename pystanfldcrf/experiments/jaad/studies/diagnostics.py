@@ -118,7 +118,7 @@ from pystanfldcrf.experiments.jaad.protocol import JAAD_SEQUENCE_WEIGHTS, JAAD_T
 from pystanfldcrf.experiments.jaad.report import analysis as ja
 from pystanfldcrf.experiments.jaad.report import rows as jt
 from pystanfldcrf.experiments.jaad.rules import TRACK_STARTS
-from pystanfldcrf.experiments.jaad.studies import study_parser
+from pystanfldcrf.experiments.jaad.studies import publish_choice, study_parser
 from pystanfldcrf.experiments.reporting import fmt, publish
 from pystanfldcrf.features import (
     EGO_COLUMNS,
@@ -426,9 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t_start
     lines = _report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs,
                    shared)
-    publish(args.out, lines)
-    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
-    return 0
+    return publish_choice(args.out, lines, chosen, wall)
 
 
 TRAINING_SPEEDS = (False, True)
@@ -558,9 +556,7 @@ def training_design(args, seqs, plan, layers, states, starts, t_start) -> int:
               f"{_key_text(first).replace(' | ', ', ')} (larger spread "
               f"{max(results[first]['spread'].values()):.1f}, balanced "
               f"{results[first]['balanced']:.1f} %).", ""]
-    publish(args.out, lines)
-    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
-    return 0
+    return publish_choice(args.out, lines, chosen, wall)
 
 
 def dynamics(args, seqs, plan, layers, states) -> int:
@@ -976,9 +972,7 @@ def finish_round(args, lines: list[str], results: dict, chosen, eligible, heads:
     lines += ["", f"Chosen: **{_choice_depth_text(chosen).replace(' | ', ', ')}** (larger "
               f"spread {max(results[chosen]['spread'].values()):.1f}, balanced "
               f"{results[chosen]['balanced']:.1f} %).", ""]
-    publish(args.out, lines)
-    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
-    return 0
+    return publish_choice(args.out, lines, chosen, wall)
 
 
 def _design_setup(args, layers, states) -> str:

@@ -38,8 +38,7 @@ from pystanfldcrf.experiments.jaad.features import system_columns, track_table
 from pystanfldcrf.experiments.jaad.report import analysis as ja
 from pystanfldcrf.experiments.jaad.report.sections import lean_table
 from pystanfldcrf.experiments.jaad.studies import diagnostics as jd
-from pystanfldcrf.experiments.jaad.studies import study_parser
-from pystanfldcrf.experiments.reporting import publish
+from pystanfldcrf.experiments.jaad.studies import publish_choice, study_parser
 from pystanfldcrf.features import EGO_COLUMNS
 from pystanfldcrf.machine import machine_description
 
@@ -163,9 +162,7 @@ def round_main(argv: list[str] | None, doc: str, module: str, title: str, defaul
     lines += ["", f"Chosen by the rule: **{chosen}** (mean balanced "
               f"{mean[chosen]['balanced']:.1f} %, larger spread "
               f"{max(mean[chosen]['spread'].values()):.1f}).{floor}", ""]
-    publish(args.out, lines)
-    print(f"wrote {args.out} ({wall / 60:.1f} min); chosen: {chosen}", file=sys.stderr)
-    return 0
+    return publish_choice(args.out, lines, chosen, wall)
 
 
 def main(argv: list[str] | None = None) -> int:
