@@ -1,39 +1,30 @@
 """JAAD systems: per-frame features of JAAD sequences through pystanfldcrf.features.
 
 Boxes are placed in the world through the approximate camera of :mod:`.camera`.
-
 Features are computed on the whole sampled track (15 fps) and then cut to the sequence,
-so the motion window has history at the sequence start:
+so the motion window has history at the sequence start. The constants below are the
+systems' design, chosen by the mean inner-CV mt among the variants the selection studies
+measured (reports/jaad/studies/design_by_mt.md; every study: reports/jaad/studies/README.md):
 
-- ``mtn``: the 27 motion features from the boxes (Kalman-filtered, gaps filled by
-  :data:`GAP_FILL`),
-  by default with :data:`MOTION_METHOD` and :data:`MOTION_ORIENTATION` (the scale-free,
-  heading-oriented construction of :mod:`pystanfldcrf.features.motion`, chosen on the
-  inner cross-validation of the outer training parts, see reports/jaad/diagnostics.md;
-  ``method="paper", orientation="signed"`` is the paper's appendix-B construction);
-  With :data:`LATERAL_SPEEDS`, a system with ``mtn`` also gets the 9 lateral speeds |a0|
-  (group ``spd``, beyond the paper: a linear potential on signed a0 reads walking left and
-  walking right as opposite evidence), chosen on the inner CV (reports/jaad/
-  training_design.md); and with :data:`BOX_SHAPE` the box's change of shape with the gait
-  (``shp_step``, group ``shp``, beyond the paper: the observed boxes' aspect ratio swings
-  as the legs open and close), chosen on the inner CV of six draws
-  (reports/jaad/shape_pooled.md);
-- ``veh``: JAAD-style ego context: ego_dep = pedestrian depth from the box height
-  (1.7 m tall, the camera above) and the ego velocity label one-hot (stopped /
-  moving_slow / moving_fast); JAAD labels most frames decelerating / accelerating, and
-  :data:`EGO_ENCODING` says how those get a speed: "previous" (the systems' default: the
-  clip's last speed label at or before the frame, so frame t's context reads frames <= t),
-  "velocity" (the nearest one, which may be a later frame: the design before
-  reports/jaad/context_design.md) or "actions" (the five actions one-hot, none imputed);
+- ``mtn``: the 27 motion features from the Kalman-filtered boxes, built by
+  :data:`MOTION_METHOD` / :data:`MOTION_ORIENTATION` (the paper's appendix-B construction,
+  :mod:`pystanfldcrf.features.motion`), with :data:`LATERAL_SPEEDS` also the 9 lateral
+  speeds |a0| (group ``spd``, beyond the paper), then the :data:`BOX_SHAPE` columns, the
+  box's change of shape with the gait (group ``shp``, beyond the paper);
+- ``veh``: JAAD-style ego context: the ego velocity label one-hot (stopped / moving_slow /
+  moving_fast), read as :data:`EGO_ENCODING` says ("previous": the frames JAAD labels
+  decelerating / accelerating take the clip's last speed label at or before the frame, so
+  frame t reads frames <= t), and ego_dep (pedestrian depth from the box height) only with
+  :data:`EGO_DEPTH`;
 - boxes of fully occluded or missing frames: :data:`GAP_FILL` (``smooth_track``'s
   ``gap_fill``; "predict" and "hold" read no later frame, "interpolate" reads the frame
   where the pedestrian reappears);
 - ``sta`` (beyond the paper): ped_crossing, ped_sign, stop_sign, traffic light one-hot.
 
 History (:data:`FILTER_FROM` = "track"): the online predictors filter from the track's
-first sampled frame, so :func:`jaad_cv_data` gives every sequence the features of its track
-before its first frame as ``CVData.history`` (see :mod:`..evaluation.protocol`); "sequence"
-starts them cold at the sequence's first frame.
+first sampled frame, so :func:`jaad_cv_data` gives every sequence the features of its
+track before its first frame as ``CVData.history`` (see :mod:`..evaluation.protocol`);
+"sequence" starts them cold at the sequence's first frame.
 
 Systems (:data:`JAAD_SYSTEMS`): "mtn", "mtn+veh" (the paper's final system) and
 "mtn+veh+sta".
@@ -51,18 +42,17 @@ from .camera import approximate_camera
 from .rules import PRED_AHEAD, JAADSequence
 
 #: the JAAD systems' motion features (``track_features(method=..., orientation=...)``),
-#: re-chosen by the inner-CV mt (reports/jaad/studies/design_by_mt.md)
+#: chosen by the inner-CV mt (reports/jaad/studies/design_by_mt.md)
 MOTION_METHOD = "paper"
 MOTION_ORIENTATION = "signed"
 #: the JAAD systems' motion columns include the lateral speeds |a0| (group "spd")
 LATERAL_SPEEDS = True
 #: the box-shape columns (``pystanfldcrf.features.SHAPE_COLUMNS``, group "shp") a JAAD
-#: system with ``mtn`` gets after its motion columns (beyond the paper); () for none.
-#: "shp_step" was chosen on the inner CV of six draws (reports/jaad/shape_pooled.md)
+#: system with ``mtn`` gets after its motion columns (beyond the paper); () for none
+#: (measured in reports/jaad/studies/shape_pooled.md, chosen in design_by_mt.md)
 BOX_SHAPE: tuple[str, ...] = ("shp_step", "shp_ratio")
 #: whether the ``veh`` columns of a JAAD system keep ego_dep (the pedestrian's depth from
-#: its box height) beside the ego velocity one-hot; False since the design was re-chosen by
-#: the inner-CV mt (reports/jaad/studies/design_by_mt.md)
+#: its box height) beside the ego velocity one-hot (reports/jaad/studies/design_by_mt.md)
 EGO_DEPTH = False
 #: where the online predictors start filtering: "track" (its first sampled frame; the
 #: frames before a sequence are its history) or "sequence" (a cold start at its first frame)
@@ -73,13 +63,13 @@ JAAD_SYSTEMS: tuple[str, ...] = ("mtn", "mtn+veh", "mtn+veh+sta")
 #: frames imputed from the nearest speed-labelled frame of the clip, which may be a later
 #: one), "previous" (the three speeds, imputed from the clip's last speed label at or before
 #: the frame: online-valid) or "actions" (JAAD's five actions as annotated, online-valid;
-#: see ``pystanfldcrf.features.ego_context``). "previous" was chosen on the inner CV among
-#: the online-valid ones (reports/jaad/context_design.md); "velocity" was the design before
+#: see ``pystanfldcrf.features.ego_context``); "previous" was chosen on the inner CV among
+#: the online-valid ones (reports/jaad/studies/context_design.md)
 EGO_ENCODING = "previous"
 #: how the boxes of fully occluded / missing frames are filled (``smooth_track(gap_fill=)``):
-#: "interpolate" reads the frame where the pedestrian reappears (the design before
-#: reports/jaad/gaps_design.md), "predict" / "hold" read only earlier frames; "predict" was
-#: chosen on the inner CV among the online fills (gaps_design.md)
+#: "interpolate" reads the frame where the pedestrian reappears, "predict" / "hold" read
+#: only earlier frames; "predict" was chosen on the inner CV among the online fills
+#: (reports/jaad/studies/gaps_design.md)
 GAP_FILL = "predict"
 
 

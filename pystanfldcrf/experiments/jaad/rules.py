@@ -10,8 +10,8 @@ Every rule, in order (constants are module attributes so that reports quote them
    *unobserved*: no box (the feature code fills them from earlier frames,
    ``jaad.features.GAP_FILL``), tags carried forward from the last annotated frame. Frames
    with ``occlusion == "full"`` are also unobserved. A track with no observed frame gives
-   no sequence. (``TRACK_START = "annotated"``, the rule before, starts at the first
-   annotated frame, fully occluded or not.)
+   no sequence. ``"annotated"`` (of :data:`TRACK_STARTS`, for the diagnostics study's
+   ``--track-start``) starts at the first annotated frame instead, fully occluded or not.
 2. Flicker smoothing (native frame rate, separately for ``action`` and ``cross``): a run
    of equal tags shorter than :data:`MIN_RUN_S` seconds (0.25 s = 8 frames at 30 fps,
    15 at 59.94 fps) is absorbed into the preceding run (the first run of a track into the
@@ -90,8 +90,8 @@ PRED_AHEAD = 20   # 1.33 s at 15 fps
 CRITICAL_TTR_S = 3.0
 PERSON_HEIGHT_M = 1.7
 #: where a track starts: "observed" (its first frame with a box that is not fully occluded:
-#: online) or "annotated" (its first annotated frame, the rule before: the frames up to the
-#: first sighting then repeat the first observed box, a later frame's)
+#: online) or "annotated" (its first annotated frame: the frames up to the first sighting
+#: then repeat the first observed box, a later frame's, so it is not online)
 TRACK_START = "observed"
 TRACK_STARTS = ("observed", "annotated")
 EGO_SPEED_MPS = {"stopped": 0.0, "moving_slow": 4.0, "moving_fast": 10.0}

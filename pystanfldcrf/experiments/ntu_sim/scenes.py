@@ -29,9 +29,10 @@ track's Kalman filter, its first motion window and the vehicle context all start
 random misses after frame 0 and no vehicle occludes the pedestrian there - so this cuts
 nothing in them; it matters for other cameras or views.) Missed boxes are the filter's
 prediction, frame 0's vehicle speed proxy is 0 (:mod:`.context`).
-:data:`OFFLINE_CONSTRUCTION` is the construction of the simulator reports before these
-rules (missed boxes interpolated towards the next detection, frame 0's flow from frame 1,
-sequences from frame 0), kept to repeat them.
+:data:`OFFLINE_CONSTRUCTION` (``pystanfldcrf demo --offline-features``) reads later frames:
+missed boxes interpolated towards the next detection, frame 0's flow from frame 1,
+sequences from frame 0. The systems' features and settings, and the studies that chose
+them: reports/simulated/README.md.
 """
 
 from __future__ import annotations
@@ -65,9 +66,8 @@ logger = logging.getLogger(__name__)
 PEDESTRIAN_CAMERA = 0
 #: where a scene's sequence starts: "detection", camera A's first detection of the
 #: pedestrian (online; frames before it belong to no sequence, and each camera measures
-#: the vehicles only from its own first detection), or "scene", the scene's frame 0 (the
-#: simulator reports before: frames before the first detection then repeat the first
-#: detected box, a later frame's)
+#: the vehicles only from its own first detection), or "scene", the scene's frame 0
+#: (frames before the first detection then repeat the first detected box, a later frame's)
 SEQUENCE_START = "detection"
 SEQUENCE_STARTS = ("detection", "scene")
 
@@ -99,13 +99,13 @@ class FeatureConstruction:
 
     def fingerprint_parts(self) -> dict[str, str]:
         """The choices that differ from :data:`OFFLINE_CONSTRUCTION` (added to a system's
-        fingerprint, so records of the construction before keep theirs)."""
+        fingerprint; :data:`OFFLINE_CONSTRUCTION` adds none)."""
         return {k: v for k, v in dataclasses.asdict(self).items()
                 if v != getattr(OFFLINE_CONSTRUCTION, k)}
 
 
-#: the construction of the simulator reports made before the online rules (it reads later
-#: frames: the frame of the next detection, frame 1 for frame 0's flow)
+#: the construction of ``demo --offline-features``: it reads later frames (the frame of the
+#: next detection, frame 1 for frame 0's flow)
 OFFLINE_CONSTRUCTION = FeatureConstruction(gap_fill="interpolate", track_start="scene",
                                            first_flow="next")
 
