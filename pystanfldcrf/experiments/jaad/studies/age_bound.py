@@ -67,7 +67,7 @@ from pystanfldcrf.experiments.reporting import fmt, table_row
 from pystanfldcrf.machine import machine_description
 
 #: the committed report's systems: (model, feature set)
-SYSTEMS = (("fldcrf", "mtn"), ("fldcrf", "mtn+veh"), ("fldcrf", "mtn+veh+sta"),
+_SYSTEMS = (("fldcrf", "mtn"), ("fldcrf", "mtn+veh"), ("fldcrf", "mtn+veh+sta"),
            ("lstm", "mtn"), ("lstm", "mtn+veh"))
 
 
@@ -132,7 +132,7 @@ def replication_records(data: dict, cache: Path, jaad) -> tuple[list[tuple], lis
     for key, run in data["runs"].items():
         prep = jp.prepare_sequences(jaad, run["mode"], False, run["seed"])
         starts = {s.id: int(s.start) for s in prep.sequences}
-        for model, fs in SYSTEMS:
+        for model, fs in _SYSTEMS:
             name = f"{model.upper()}-{fs}"
             if name not in run["systems"]:
                 continue
@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     prep = jp.prepare_sequences(args.jaad, "paper", False, jp.DESIGN_SEED)
     starts = {s.id: int(s.start) for s in prep.sequences}
     section2, section4, summaries = [], [], {}
-    for model, fs in SYSTEMS:
+    for model, fs in _SYSTEMS:
         name = f"{model.upper()}-{fs}"
         got = records.load_record(args.report, name,
                                   jp.system_fingerprint(prep, model, fs, jp.DESIGN_SEED))

@@ -55,7 +55,7 @@ VARIANTS: dict[str, list[str]] = {
     "+ shp_step + shp_ratio": ["shp_step", "shp_ratio"],
 }
 #: box-height bins (px) and track-age bins of the evidence section
-HEIGHTS = ((0, 100, "<100"), (100, 200, "100-200"), (200, np.inf, ">=200"))
+_HEIGHTS = ((0, 100, "<100"), (100, 200, "100-200"), (200, np.inf, ">=200"))
 AGES = ((9, 20, "9-19"), (20, 40, "20-39"), (40, 60, "40-59"), (60, np.inf, "60+"))
 
 
@@ -64,7 +64,7 @@ def shape_columns(table, shape: list[str]) -> list[str]:
     return system_columns("mtn+veh", table.columns, box_shape=shape)
 
 
-def evidence_frames(jaad=None):
+def _evidence_frames(jaad=None):
     """Crossing and standing frames of every eligible sequence (features only): type, box
     height, track age, the systems' lateral speed (mean of the 9 |a0|) and the two
     box-shape columns."""
@@ -94,7 +94,7 @@ def evidence_lines(df) -> list[str]:
              "columns (`pystanfldcrf.features.box_shape`).", "",
              "| bin | crossing frames | standing frames | " + " | ".join(cols) + " |",
              "|---|---|---|" + "---|" * len(cols)]
-    for what, bins in (("height", HEIGHTS), ("age", AGES)):
+    for what, bins in (("height", _HEIGHTS), ("age", AGES)):
         for lo, hi, name in bins:
             d = df[(df[what] >= lo) & (df[what] < hi)]
             c, s = d[d.type == "crossing"], d[d.type == "standing"]
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     return jpc.round_main(argv, __doc__, "pystanfldcrf.experiments.jaad.studies.box_shape",
                           "JAAD: the box's change of shape with the gait, on the inner CV of "
                           "several draws", "reports/jaad/studies/shape_pooled.md", variants, None,
-                          preamble=lambda args: evidence_lines(evidence_frames(args.jaad)))
+                          preamble=lambda args: evidence_lines(_evidence_frames(args.jaad)))
 
 
 if __name__ == "__main__":

@@ -134,9 +134,9 @@ ONLINE_GAP_FILLS = ("predict", "hold")
 FEATURES = [("paper", "signed"), ("pinhole", "signed"), ("scaled", "signed"),
             ("paper", "heading"), ("scaled", "heading")]
 #: prior variances of the FLDCRF transition weights tried (1.0 = the library default)
-TRANSITION_SIGMA2 = (1.0, 0.1)
+_TRANSITION_SIGMA2 = (1.0, 0.1)
 HEIGHT_BINS = [0, 60, 100, 150, 200, 300, np.inf]
-HEIGHT_LABELS = ["<60", "60-100", "100-150", "150-200", "200-300", ">=300"]
+_HEIGHT_LABELS = ["<60", "60-100", "100-150", "150-200", "200-300", ">=300"]
 
 
 def vname(method: str, orientation: str, transition: float | None = None) -> str:
@@ -252,7 +252,7 @@ def drift_stats(seqs, tables: dict) -> dict:
     df = pd.concat(rows, ignore_index=True)
     st = df[df["type"] == "standing"]
     ref = float(st["a0"].median())
-    hbin = pd.cut(st["h"], HEIGHT_BINS, labels=HEIGHT_LABELS, right=False)
+    hbin = pd.cut(st["h"], HEIGHT_BINS, labels=_HEIGHT_LABELS, right=False)
     by_h = st.groupby(hbin, observed=False)["a0"].median() / ref
     abin = ja.age_bin_index(st["age"])
     by_age = st.groupby(abin)["a0"].median() / ref
@@ -392,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
         tables = {s.id: track_tables(s, method, orientation) for s in seqs}
         drift[vname(method, orientation)] = drift_stats(seqs, tables)
         features[(method, orientation)] = [variant_features(tables[s.id], s) for s in seqs]
-    for transition in TRANSITION_SIGMA2:
+    for transition in _TRANSITION_SIGMA2:
         for method, orientation in FEATURES:
             name = vname(method, orientation, transition)
             X = features[(method, orientation)]
@@ -797,12 +797,12 @@ def _report(args, layers, states, wall, prep, drift, inner, outer, chosen, refs,
         "over all standing frames (1.00 = no drift); rho = Spearman correlation of |a0| with "
         "the box height; crossing / standing = ratio of the crossing to the standing median "
         "(above 1: walking reads as more lateral motion than standing).", "",
-        "| features | median (units) | " + " | ".join(f"h {h}" for h in HEIGHT_LABELS)
-        + " | rho (height) | crossing / standing |", "|" + "---|" * (len(HEIGHT_LABELS) + 4)]
+        "| features | median (units) | " + " | ".join(f"h {h}" for h in _HEIGHT_LABELS)
+        + " | rho (height) | crossing / standing |", "|" + "---|" * (len(_HEIGHT_LABELS) + 4)]
     for name, d in drift.items():
         unit = "body heights/frame" if name.startswith("scaled") else "px/frame"
         lines.append(f"| {name} | {d['ref']:.3g} {unit} | "
-                     + " | ".join(f"{d['by_height'][h]:.2f}" for h in HEIGHT_LABELS)
+                     + " | ".join(f"{d['by_height'][h]:.2f}" for h in _HEIGHT_LABELS)
                      + f" | {d['rho_height']:+.2f} | {d['crossing_over_standing']:.2f} |")
     lines += ["", "Standing frames per height bin: " + ", ".join(
         f"{h}: {n}" for h, n in next(iter(drift.values()))["n_height"].items()) + ".", "",

@@ -64,13 +64,13 @@ from pystanfldcrf.features.motion import scaled_lateral_displacement
 from pystanfldcrf.machine import machine_description
 
 #: filtered box height bins (px)
-HEIGHTS = [0, 100, 200, np.inf]
-HEIGHT_LABELS = ["<100", "100-200", ">=200"]
+_HEIGHTS = [0, 100, 200, np.inf]
+_HEIGHT_LABELS = ["<100", "100-200", ">=200"]
 TYPES = ("crossing", "standing")
-SYSTEMS = ("mtn", "mtn+veh")
+_SYSTEMS = ("mtn", "mtn+veh")
 
 
-def evidence_frames(seqs, tables: dict) -> pd.DataFrame:
+def _evidence_frames(seqs, tables: dict) -> pd.DataFrame:
     """One row per sequence frame: seq, frame (index in the sequence), type, age bin,
     height bin, filtered box height (px), lateral speed (mean of the 9 |a0|) and the box
     shape's change with the gait (``shp_step``)."""
@@ -85,7 +85,7 @@ def evidence_frames(seqs, tables: dict) -> pd.DataFrame:
             "height": h, "speed": tab[SPEED_COLUMNS].to_numpy(float).mean(axis=1),
             "shape": tab["shp_step"].to_numpy(float)}))
     df = pd.concat(rows, ignore_index=True)
-    df["height_bin"] = pd.cut(df["height"], HEIGHTS, labels=False, right=False)
+    df["height_bin"] = pd.cut(df["height"], _HEIGHTS, labels=False, right=False)
     return df
 
 
@@ -130,7 +130,7 @@ def window_frames(seeds, jaad) -> pd.DataFrame:
                 frame[f"net{w}"] = net[:, j]
             rows.append(frame.iloc[s.start:s.stop])
     df = pd.concat(rows, ignore_index=True)
-    df["height_bin"] = pd.cut(df["height"], HEIGHTS, labels=False, right=False)
+    df["height_bin"] = pd.cut(df["height"], _HEIGHTS, labels=False, right=False)
     return df
 
 
@@ -143,7 +143,7 @@ def bin_pairs(df: pd.DataFrame, key: str, labels):
             yield label, c, s
 
 
-def window_rows(df: pd.DataFrame, key: str, labels, what: str) -> list[str]:
+def _window_rows(df: pd.DataFrame, key: str, labels, what: str) -> list[str]:
     """Per bin of ``key``: frames and the AUC of the lateral speed and of each net speed."""
     lines = []
     for label, c, s in bin_pairs(df, key, labels):
@@ -175,7 +175,7 @@ def accuracy_rows(df: pd.DataFrame, name: str) -> list[str]:
     (columns), frames in parentheses; cells under 30 frames in italics."""
     lines = []
     for typ in TYPES:
-        for b, label in enumerate(HEIGHT_LABELS):
+        for b, label in enumerate(_HEIGHT_LABELS):
             sub = df[(df["type"] == typ) & (df["height_bin"] == b)]
             if sub.empty:
                 continue
@@ -197,7 +197,7 @@ def score_rows(df: pd.DataFrame, name: str) -> list[str]:
     standing frames, the best balanced accuracy (%) any threshold on it reaches, and the AUC
     of the two features that tell walking from standing on the same frames."""
     lines = []
-    for label, c, s in bin_pairs(df, "height_bin", HEIGHT_LABELS):
+    for label, c, s in bin_pairs(df, "height_bin", _HEIGHT_LABELS):
         pc, ps = 1.0 - c["p_stop"].to_numpy(), 1.0 - s["p_stop"].to_numpy()
         lines.append(
             f"| {name} | {label} | {len(c)} / {len(s)} | {auc(pc, ps):.2f} | "
@@ -262,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     prep = jp.prepare_sequences(args.jaad, "paper", False, jp.DESIGN_SEED)
     tables = {s.id: track_table(s) for s in prep.sequences}
-    df = evidence_frames(prep.sequences, tables)
+    df = _evidence_frames(prep.sequences, tables)
     head = ("| bin | frames crossing / standing | median box height (px) | median lateral "
             "speed (body heights / frame) | AUC speed, crossing vs standing |")
     lines = ["# JAAD: how much a frame tells, by pedestrian size and track age", "",
@@ -277,11 +277,11 @@ def main(argv: list[str] | None = None) -> int:
              "By track age (sampled frames since the track's first frame):", "", head,
              "|---|---|---|---|---|", *evidence_rows(df, "age_bin", AGE_BINS), "",
              "By filtered box height:", "", head, "|---|---|---|---|---|",
-             *evidence_rows(df, "height_bin", HEIGHT_LABELS), "",
+             *evidence_rows(df, "height_bin", _HEIGHT_LABELS), "",
              "Within one height bin, by track age (AUC only; frames crossing / standing):", "",
              "| box height | " + " | ".join(AGE_BINS) + " |",
              "|" + "---|" * (len(AGE_BINS) + 1)]
-    for b, label in enumerate(HEIGHT_LABELS):
+    for b, label in enumerate(_HEIGHT_LABELS):
         cells = []
         for a in range(len(AGE_BINS)):
             sub = df[(df["height_bin"] == b) & (df["age_bin"] == a)]
@@ -297,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
               "| system | type | box height | " + " | ".join(AGE_BINS) + " | all ages |",
               "|" + "---|" * (len(AGE_BINS) + 4)]
     section2b: list[str] = []
-    for fs in SYSTEMS:
+    for fs in _SYSTEMS:
         name = f"FLDCRF-{fs}"
         got = records.load_record(args.report, name,
                                   jp.system_fingerprint(prep, "fldcrf", fs, jp.DESIGN_SEED))
@@ -330,12 +330,12 @@ def main(argv: list[str] | None = None) -> int:
               "speed over the last N frames (module docstring, section 3); the paper draw "
               f"(seed {jp.DESIGN_SEED}) and the paper draws of seeds {seeds_text} pooled.", "",
               "By filtered box height:", "", head3, "|" + "---|" * (len(NET_WINDOWS) + 4),
-              *window_rows(own, "height_bin", HEIGHT_LABELS, f"seed {jp.DESIGN_SEED}"),
-              *window_rows(pooled, "height_bin", HEIGHT_LABELS, f"seeds {seeds_text}"), "",
+              *_window_rows(own, "height_bin", _HEIGHT_LABELS, f"seed {jp.DESIGN_SEED}"),
+              *_window_rows(pooled, "height_bin", _HEIGHT_LABELS, f"seeds {seeds_text}"), "",
               "By track age (20-frame bins):", "", head3,
               "|" + "---|" * (len(NET_WINDOWS) + 4),
-              *window_rows(own, "age_bin", WIDE_AGE_BINS, f"seed {jp.DESIGN_SEED}"),
-              *window_rows(pooled, "age_bin", WIDE_AGE_BINS, f"seeds {seeds_text}")]
+              *_window_rows(own, "age_bin", WIDE_AGE_BINS, f"seed {jp.DESIGN_SEED}"),
+              *_window_rows(pooled, "age_bin", WIDE_AGE_BINS, f"seeds {seeds_text}")]
     others = other_frames(WINDOW_SEEDS, args.jaad)
     lines += ["", "## 4. What else the annotations say early in a track", "",
               "Two candidates the systems do not use, features only (module docstring, "

@@ -69,7 +69,7 @@ from pystanfldcrf.machine import machine_description
 logger = logging.getLogger("jaad_replication")
 MODULE = "pystanfldcrf.experiments.jaad.studies.replication"  # run as python -m MODULE
 
-SYSTEMS = ("mtn", "mtn+veh")
+_SYSTEMS = ("mtn", "mtn+veh")
 #: with --static, on the paper draws: the report's third FLDCRF system (beyond the paper)
 STATIC = "mtn+veh+sta"
 MAIN = "FLDCRF-mtn+veh"
@@ -102,7 +102,7 @@ def system_summary(entry: dict, scored, starts: dict[str, int]) -> dict:
 
 
 def run_one(mode: str, seed: int, jobs: int, cache: Path, data, progress,
-            quick: bool = False, systems: tuple[str, ...] = SYSTEMS) -> dict:
+            quick: bool = False, systems: tuple[str, ...] = _SYSTEMS) -> dict:
     """The systems (feature sets) of one (draw, seed): fitted, or taken from their records
     in ``cache``. ``quick``: the reduced protocol of ``reproduce jaad --quick``."""
     prep = protocol.prepare_sequences(data, mode=mode, seed=seed, quick=quick)
@@ -372,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
     design_ids = (None if args.quick else protocol.design_draw_ids(
         protocol.prepare_sequences(args.jaad, "paper", False, DESIGN_SEED)))
     for mode, seed in plan:
-        systems = SYSTEMS + ((STATIC,) if args.static and mode == "paper" else ())
+        systems = _SYSTEMS + ((STATIC,) if args.static and mode == "paper" else ())
         run = run_one(mode, seed, args.jobs, args.records, args.jaad, progress, args.quick,
                       systems)
         # the systems' own nested-CV wall times (kept in their records, so a rebuild from

@@ -76,7 +76,7 @@ from pystanfldcrf.simulator import RoadLayout, SimulationConfig, road_direction,
 SETTING = {"n_layers": 1, "n_states": 2}
 #: index of SETTING in the paper's grid (1/1, 1/2, ...): the protocol's fit seeds
 SETTING_INDEX = 1
-TRANSITION_SIGMA2 = (1.0, 0.1)
+_TRANSITION_SIGMA2 = (1.0, 0.1)
 CONTEXTS = ("paper", "approaching", "approaching+tta")
 DIST_BINS = [0, 10, 20, 40, 60, 80, 200]
 PROBE_OFFSETS = (30, 20, 10, 0)
@@ -337,15 +337,15 @@ def inner_cv(recs: list[dict], feature_set: str, context: str, transition: float
 
 def selection(recs: list[dict], seed: int, jobs: int, log) -> dict:
     runs: dict[str, dict] = {}
-    for s2 in TRANSITION_SIGMA2:
+    for s2 in _TRANSITION_SIGMA2:
         for fs, ctx in (("mtn+spa", "paper"), ("mtn+spa+veh", "paper")):
             t0 = time.perf_counter()
             runs[f"{fs} | {ctx} | {s2:g}"] = inner_cv(recs, fs, ctx, s2, seed, jobs)
             log(f"  {fs} {ctx} transition {s2:g}: {runs[f'{fs} | {ctx} | {s2:g}']} "
                 f"({time.perf_counter() - t0:.0f} s)")
     score = {s2: np.mean([runs[f"{fs} | paper | {s2:g}"]["mt"]
-                          for fs in ("mtn+spa", "mtn+spa+veh")]) for s2 in TRANSITION_SIGMA2}
-    chosen_s2 = max(TRANSITION_SIGMA2, key=lambda s: score[s])
+                          for fs in ("mtn+spa", "mtn+spa+veh")]) for s2 in _TRANSITION_SIGMA2}
+    chosen_s2 = max(_TRANSITION_SIGMA2, key=lambda s: score[s])
     for ctx in CONTEXTS[1:]:
         t0 = time.perf_counter()
         key = f"mtn+spa+veh | {ctx} | {chosen_s2:g}"
