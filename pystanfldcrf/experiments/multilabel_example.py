@@ -150,7 +150,7 @@ def _fmt(a: np.ndarray) -> str:
     return " / ".join(f"{v:.3f}" for v in np.asarray(a))
 
 
-def render(res: dict[str, Any], command: str) -> str:
+def _render(res: dict[str, Any], command: str) -> str:
     lines = [
         "# Multi-label FLDCRF and Bayesian FLDCRF: worked example",
         "",
@@ -262,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         cmd += f" --seed {args.seed}"
     if args.no_sample:
         cmd += " --no-sample"
-    _write_atomic(Path(args.out), render(res, cmd))
+    _write_atomic(Path(args.out), _render(res, cmd))
     print(f"wrote {args.out}")
     return 0
 

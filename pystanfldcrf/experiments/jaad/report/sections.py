@@ -58,7 +58,7 @@ def markdown(prep: PreparedSequences, protocol: dict, systems: dict, seq_figs: l
                                  [x.id for x in prep.sequences], DESIGN_SEED, design_ids)
     lines = (title(prep, protocol, systems, wall_seconds, references) + notice
              + sequence_counts(prep)
-             + sequence_rules() + named_sequences(prep, scored) + ego_labels(prep)
+             + sequence_rules() + named_sequences_text(prep, scored) + ego_labels(prep)
              + motion_features(prep) + protocol_text(protocol)
              + window_groups(systems, references) + overall(systems, references)
              + goal(systems, references) + track_age(prep, scored) + stopping_lead(systems)
@@ -247,7 +247,7 @@ def sequence_rules() -> list[str]:
         "(numpy default_rng(seed)) draw of the rest of the paper's counts per type.", ""]
 
 
-def named_sequences(prep, scored: dict) -> list[str]:
+def named_sequences_text(prep, scored: dict) -> list[str]:
     """The paper's named (failed) sequences and how each system does on them."""
     return [
         "### The sequences the paper names", "",

@@ -77,7 +77,7 @@ SETTING = {"n_layers": 1, "n_states": 2}
 #: index of SETTING in the paper's grid (1/1, 1/2, ...): the protocol's fit seeds
 SETTING_INDEX = 1
 _TRANSITION_SIGMA2 = (1.0, 0.1)
-CONTEXTS = ("paper", "approaching", "approaching+tta")
+_CONTEXTS = ("paper", "approaching", "approaching+tta")
 DIST_BINS = [0, 10, 20, 40, 60, 80, 200]
 PROBE_OFFSETS = (30, 20, 10, 0)
 
@@ -346,13 +346,13 @@ def selection(recs: list[dict], seed: int, jobs: int, log) -> dict:
     score = {s2: np.mean([runs[f"{fs} | paper | {s2:g}"]["mt"]
                           for fs in ("mtn+spa", "mtn+spa+veh")]) for s2 in _TRANSITION_SIGMA2}
     chosen_s2 = max(_TRANSITION_SIGMA2, key=lambda s: score[s])
-    for ctx in CONTEXTS[1:]:
+    for ctx in _CONTEXTS[1:]:
         t0 = time.perf_counter()
         key = f"mtn+spa+veh | {ctx} | {chosen_s2:g}"
         runs[key] = inner_cv(recs, "mtn+spa+veh", ctx, chosen_s2, seed, jobs)
         log(f"  mtn+spa+veh {ctx} transition {chosen_s2:g}: {runs[key]} "
             f"({time.perf_counter() - t0:.0f} s)")
-    chosen_ctx = max(CONTEXTS, key=lambda c: runs[f"mtn+spa+veh | {c} | {chosen_s2:g}"]["mt"])
+    chosen_ctx = max(_CONTEXTS, key=lambda c: runs[f"mtn+spa+veh | {c} | {chosen_s2:g}"]["mt"])
     return {"runs": runs, "transition_score": {f"{k:g}": float(v) for k, v in score.items()},
             "transition_sigma2": chosen_s2, "context": chosen_ctx}
 
