@@ -63,7 +63,7 @@ def test_quick_reproduction_end_to_end(tmp_path, capsys, monkeypatch):
     def no_fit(*args, **kwargs):
         raise AssertionError("--resume refitted a system that has a matching record")
 
-    monkeypatch.setattr(protocol, "run_system", no_fit)
+    monkeypatch.setattr(protocol, "run_jaad_system", no_fit)
     (out / "results.json").unlink()
     rc = main(["reproduce", "jaad", "--quick", "--data", str(root), "--out", str(out),
                "--systems", "mtn,mtn+veh", "--cache-dir", str(tmp_path / "cache"), "--resume"])

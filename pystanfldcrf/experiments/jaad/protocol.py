@@ -1,7 +1,7 @@
 """The JAAD protocol: which sequences, which systems, how each is cross-validated.
 
 Stages (each a function, so a caller can report between them): :func:`prepare_sequences`
-(load, select, count), :func:`run_system` (features + nested CV of one model family on one
+(load, select, count), :func:`run_jaad_system` (features + nested CV of one model family on one
 feature set), :func:`system_fingerprint` (what a system's record depends on, for
 ``--resume``) and :func:`protocol_description` (the protocol as results.json states it).
 The systems' fixed settings on JAAD (:data:`DEFAULT_SYSTEMS`, :func:`default_family_kwargs`)
@@ -101,9 +101,9 @@ def prepare_sequences(data=None, mode: str = "paper", quick: bool = False, seed:
                              late_tracks=counts["late_tracks"], annotations=ann)
 
 
-def run_system(prep: PreparedSequences, model: str, feature_set: str, *, jobs: int = 1,
-               seed: int = 0, progress=None, family_kwargs: dict | None = None,
-               selection: str = "mt", executor=None) -> tuple[NestedCVResult, list[str]]:
+def run_jaad_system(prep: PreparedSequences, model: str, feature_set: str, *, jobs: int = 1,
+                    seed: int = 0, progress=None, family_kwargs: dict | None = None,
+                    selection: str = "mt", executor=None) -> tuple[NestedCVResult, list[str]]:
     """Features of ``feature_set`` + the nested CV of family ``model``; (result, columns).
     ``executor``: where the fits run (:mod:`..evaluation.executors`; default from jobs)."""
     data, cols = jaad_cv_data(prep.sequences, feature_set, prep.tables)
@@ -231,5 +231,5 @@ __all__ = ["DEFAULT_SYSTEMS", "DESIGN_SEED", "DESIGN_TRACK_START", "FULL_PROTOCO
            "JAAD_SEQUENCE_WEIGHTS", "JAAD_TRANSITION_SIGMA2", "QUICK_PROTOCOL",
            "PreparedSequences", "default_family_kwargs", "design_draw_ids",
            "prepare_sequences",
-           "protocol_description", "run_system", "system_fingerprint", "system_result_entry",
+           "protocol_description", "run_jaad_system", "system_fingerprint", "system_result_entry",
            "systems_of"]

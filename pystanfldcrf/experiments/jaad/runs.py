@@ -83,10 +83,10 @@ def run_systems(prep: PreparedSequences, settings: RunSettings, executor: FitExe
             else:
                 bar = None if progress is None else (
                     lambda total, _name=name: progress(_name, total))
-                res, cols = protocol.run_system(prep, model, fs, jobs=settings.jobs,
-                                                seed=settings.seed, progress=bar,
-                                                selection=settings.selection,
-                                                executor=executor)
+                res, cols = protocol.run_jaad_system(prep, model, fs, jobs=settings.jobs,
+                                                     seed=settings.seed, progress=bar,
+                                                     selection=settings.selection,
+                                                     executor=executor)
                 results[name] = protocol.system_result_entry(res, cols)
                 scored[name] = res.scored
                 run = {"command": settings.command, "jobs": settings.jobs,

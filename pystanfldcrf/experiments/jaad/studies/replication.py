@@ -118,8 +118,8 @@ def run_one(mode: str, seed: int, jobs: int, cache: Path, data, progress,
         cached = records.load_record(out, name, key)
         if cached is None:
             logger.info("%s %s: fitting", run_key(mode, seed), name)
-            res, cols = protocol.run_system(prep, "fldcrf", fs, jobs=jobs, seed=seed,
-                                            progress=progress(f"{run_key(mode, seed)} {name}"))
+            res, cols = protocol.run_jaad_system(prep, "fldcrf", fs, jobs=jobs, seed=seed,
+                                                 progress=progress(f"{run_key(mode, seed)} {name}"))
             entry, scored = protocol.system_result_entry(res, cols), res.scored
             records.save_record(out, name, key, entry, scored,
                                 {"command": "python -m " + MODULE, "jobs": jobs,
