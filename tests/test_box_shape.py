@@ -120,10 +120,10 @@ def test_the_rounds_columns():
     table = track_features(b, image_size=(1920, 1080), ego_labels=["moving_slow"] * 20)
     before = system_columns("mtn+veh", table.columns, box_shape=())
     assert not any(c.startswith("shp_") for c in before)
-    for name, shape in shape_round.VARIANTS.items():
+    for name, shape in shape_round.SHAPE_VARIANTS.items():
         cols = shape_round.shape_columns(table, shape)
         assert sorted(set(cols) - set(before)) == sorted(shape), name
         assert set(before) <= set(cols)
-    assert shape_round.VARIANTS["systems' columns"] == []
+    assert shape_round.SHAPE_VARIANTS["systems' columns"] == []
     assert context_round.variant_columns(table, ["ego_dep"]) == [
         c for c in before if not c.startswith("ego_vel")]

@@ -5,7 +5,7 @@ reported, one after the other.
 :class:`RunSettings`: with ``resume`` it reuses the system's record in ``OUT/systems/``
 when its fingerprint matches (:mod:`..evaluation.records`), else it runs the nested CV and
 saves the record; after every system it rewrites the report (:func:`.report.write_jaad_report`),
-so a long run keeps what it has. It yields a :class:`SystemRun` per system, for the caller
+so a long run keeps what it has. It yields a :class:`JAADSystemRun` per system, for the caller
 to show; it prints nothing. Errors: ImportError (a model family's extra is missing),
 ValueError (among them :class:`..evaluation.records.RecordMismatch`: a record made with
 other code, data or settings; a damaged record, naming the file).
@@ -49,7 +49,7 @@ class RunSettings:
 
 
 @dataclass
-class SystemRun:
+class JAADSystemRun:
     """One system done: its results.json entry, outer-test predictions and run details."""
 
     name: str
@@ -64,7 +64,7 @@ class SystemRun:
 
 def run_systems(prep: PreparedSequences, settings: RunSettings, executor: FitExecutor, *,
                 progress: Callable[[str, int], Any] | None = None,
-                started: float | None = None) -> Iterator[SystemRun]:
+                started: float | None = None) -> Iterator[JAADSystemRun]:
     """Run (or reuse) every system of ``settings`` in order; see the module docstring.
 
     ``progress(name, total)`` makes a progress bar for a system's fits; ``started``: the
@@ -99,8 +99,8 @@ def run_systems(prep: PreparedSequences, settings: RunSettings, executor: FitExe
                 prep, settings.models, settings.systems, settings.seed, settings.jobs,
                 settings.command, settings.selection)
             readme = write_jaad_report(settings.out, prep, description, results, scored, wall)
-            yield SystemRun(name, results[name], scored[name], run, cached is not None,
+            yield JAADSystemRun(name, results[name], scored[name], run, cached is not None,
                             records.record_path(settings.out, name), readme, wall)
 
 
-__all__ = ["RunSettings", "SystemRun", "default_out", "run_systems"]
+__all__ = ["RunSettings", "JAADSystemRun", "default_out", "run_systems"]

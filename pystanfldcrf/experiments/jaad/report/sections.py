@@ -62,7 +62,7 @@ def markdown(prep: PreparedSequences, protocol: dict, systems: dict, seq_figs: l
              + motion_features(prep) + protocol_text(protocol)
              + window_groups(systems, references) + overall(systems, references)
              + goal(systems, references) + track_age(prep, scored) + stopping_lead(systems)
-             + differences(scored) + per_type(systems) + curves(seq_figs, failed)
+             + differences(scored) + per_type(systems) + curves_text(seq_figs, failed)
              + settings_and_times(systems) + runtime(systems))
     return "\n".join(lines)
 
@@ -539,7 +539,7 @@ def per_type(systems: dict) -> list[str]:
     return lines + [""]
 
 
-def curves(seq_figs: list, failed: dict) -> list[str]:
+def curves_text(seq_figs: list, failed: dict) -> list[str]:
     """The figures, with the failed sequences of each system."""
     lines = ["## Curves", "", "![accuracy vs time](accuracy_vs_time.png)", "",
              "![stopping probability vs time](stopping_probability_vs_time.png)", "",

@@ -49,7 +49,7 @@ from pystanfldcrf.experiments.jaad.studies import pooled_context as jpc
 from pystanfldcrf.features import SHAPE_COLUMNS, SPEED_COLUMNS
 
 #: variant name -> the box-shape columns it adds to the systems' mtn+veh columns
-VARIANTS: dict[str, list[str]] = {
+SHAPE_VARIANTS: dict[str, list[str]] = {
     "systems' columns": [],
     "+ shp_step": ["shp_step"],
     "+ shp_step + shp_ratio": ["shp_step", "shp_ratio"],
@@ -104,7 +104,7 @@ def evidence_lines(df) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    variants = {name: partial(shape_columns, shape=cols) for name, cols in VARIANTS.items()}
+    variants = {name: partial(shape_columns, shape=cols) for name, cols in SHAPE_VARIANTS.items()}
     return jpc.round_main(argv, __doc__, "pystanfldcrf.experiments.jaad.studies.box_shape",
                           "JAAD: the box's change of shape with the gait, on the inner CV of "
                           "several draws", "reports/jaad/studies/shape_pooled.md", variants, None,

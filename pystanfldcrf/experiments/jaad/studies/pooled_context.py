@@ -43,7 +43,7 @@ from pystanfldcrf.features import EGO_COLUMNS
 from pystanfldcrf.machine import machine_description
 
 #: variant name -> which vehicle-context columns it keeps
-VARIANTS: dict[str, list[str]] = {
+CONTEXT_VARIANTS: dict[str, list[str]] = {
     "ego_dep + ego velocity (systems)": EGO_COLUMNS,
     "ego velocity": [c for c in EGO_COLUMNS if c != "ego_dep"],
     "ego_dep": ["ego_dep"],
@@ -61,7 +61,7 @@ def variant_columns(table, keep: list[str]) -> list[str]:
 
 def draw_round(seed: int, jobs: int, jaad, variants: dict | None = None) -> dict[str, dict]:
     """Inner summaries (``jd.inner_summary``) of every variant (name -> columns: table ->
-    the columns it uses; default :data:`VARIANTS`) on one draw."""
+    the columns it uses; default :data:`CONTEXT_VARIANTS`) on one draw."""
     prep = jp.prepare_sequences(jaad, "paper", False, seed)
     seqs = prep.sequences
     starts = {s.id: int(s.start) for s in seqs}
@@ -69,7 +69,8 @@ def draw_round(seed: int, jobs: int, jaad, variants: dict | None = None) -> dict
     tables = {s.id: track_table(s) for s in seqs}
     print(f"seed {seed}:", file=sys.stderr)
     if variants is None:
-        variants = {name: partial(variant_columns, keep=keep) for name, keep in VARIANTS.items()}
+        variants = {name: partial(variant_columns, keep=keep)
+                    for name, keep in CONTEXT_VARIANTS.items()}
     results = jd.design_round(jobs, seqs, plan, 1, 1, starts,
                               {(name,): (tables, cols) for name, cols in variants.items()})
     return {key[0]: r for key, r in results.items()}
@@ -96,7 +97,7 @@ def pooled(per_draw: dict[int, dict[str, dict]]) -> dict[str, dict]:
 def round_main(argv: list[str] | None, doc: str, module: str, title: str, default_out: str,
                variants: dict | None, reference: str | None, preamble=None) -> int:
     """A pooled inner-CV round: score ``variants`` (name -> columns: table -> the columns it
-    uses; None: :data:`VARIANTS`) on the draws of ``--seeds``, choose among the ones other
+    uses; None: :data:`CONTEXT_VARIANTS`) on the draws of ``--seeds``, choose among the ones other
     than ``reference`` by the training-design rule and write the page (``title``; the lines
     of ``preamble(args)``, if given, before its tables)."""
     ap = study_parser(doc)

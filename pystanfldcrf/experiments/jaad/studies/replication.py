@@ -75,7 +75,7 @@ STATIC = "mtn+veh+sta"
 MAIN = "FLDCRF-mtn+veh"
 STATIC_NAME = "FLDCRF-mtn+veh+sta"
 PLOT_NAME = "replication_ages.png"
-GROUPS = (("stand_start", "standing & starting"), ("cross_stop", "crossing & stopping"))
+_GROUPS = (("stand_start", "standing & starting"), ("cross_stop", "crossing & stopping"))
 
 
 def run_key(mode: str, seed: int) -> str:
@@ -94,7 +94,7 @@ def system_summary(entry: dict, scored, starts: dict[str, int]) -> dict:
         "spread": {t: age_spread(ages.get(t, {})) for t in FLAT_TYPES},
         "spread_interval": {t: list(v) for t, v in age_spread_interval(scored, starts).items()},
         "ages": ages,
-        "windows": {g: entry["windows"][g] for g, _ in GROUPS},
+        "windows": {g: entry["windows"][g] for g, _ in _GROUPS},
         "balanced": {w: balanced_accuracy(entry["windows_per_type"], w) for w in WINDOWS},
         "selected": [setting_label(f["selected"]) for f in entry["folds"]],
         "wall_seconds": entry["wall_seconds"],
@@ -141,7 +141,7 @@ def context_gain(run: dict, window: str = "2-0") -> dict[str, float | None]:
     """FLDCRF-(mtn+veh) minus FLDCRF-(mtn), pooled per window group and balanced."""
     a, b = run["systems"][MAIN], run["systems"]["FLDCRF-mtn"]
     out = {g: (None if a["windows"][g][window] is None or b["windows"][g][window] is None
-               else a["windows"][g][window] - b["windows"][g][window]) for g, _ in GROUPS}
+               else a["windows"][g][window] - b["windows"][g][window]) for g, _ in _GROUPS}
     out["balanced"] = (None if a["balanced"][window] is None or b["balanced"][window] is None
                        else a["balanced"][window] - b["balanced"][window])
     return out
@@ -165,7 +165,7 @@ def committed_check(runs: dict, committed: Path) -> list[str]:
         if name not in systems:
             continue
         ref = systems[name]["windows"]
-        diffs = [abs(s["windows"][g][w] - ref[g][w]) for g, _ in GROUPS for w in WINDOWS
+        diffs = [abs(s["windows"][g][w] - ref[g][w]) for g, _ in _GROUPS for w in WINDOWS
                  if s["windows"][g][w] is not None and ref[g].get(w) is not None]
         lines.append(f"- {name}: largest difference from the committed report over the 12 "
                      f"window accuracies: {max(diffs):.2g} points.")
@@ -208,16 +208,16 @@ def spread_section(runs: dict) -> list[str]:
 def windows_section(runs: dict) -> list[str]:
     """FLDCRF-(mtn+veh)'s window accuracies per run, each with ours - paper."""
     lines = ["## Windows beside the paper (FLDCRF-(mtn+veh), ours - paper, points)", "",
-             "| run | " + " | ".join(f"{lab} {w} s" for _, lab in GROUPS for w in WINDOWS)
+             "| run | " + " | ".join(f"{lab} {w} s" for _, lab in _GROUPS for w in WINDOWS)
              + " |", "|---|" + "---|" * (2 * len(WINDOWS))]
     for key, r in runs.items():
         s = r["systems"][MAIN]
         lines.append(f"| {key} | " + " | ".join(
             f"{s['windows'][g][w]:.1f} ({s['windows'][g][w] - (paper_row(MAIN, g) or {})[w]:+.1f})"
             if s["windows"][g][w] is not None else "n/a"
-            for g, _ in GROUPS for w in WINDOWS) + " |")
+            for g, _ in _GROUPS for w in WINDOWS) + " |")
     return lines + ["", "Windows at or above the paper, per run: " + "; ".join(
-        f"{k} {sum(x >= 0 for g, _ in GROUPS for x in paper_gaps(r['systems'][MAIN], g))}/12"
+        f"{k} {sum(x >= 0 for g, _ in _GROUPS for x in paper_gaps(r['systems'][MAIN], g))}/12"
         for k, r in runs.items()) + ".", ""]
 
 
