@@ -90,3 +90,16 @@ def test_notes_carry_no_history_labels():
     ordinals = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth")
     labels = [f"{o} {w}" for o in ordinals for w in ("selection", "design", "round")]
     assert not [lab for lab in labels if lab in text]
+
+
+@pytest.mark.parametrize("report", ["jaad", "simulated", "demo", "benchmark"])
+def test_every_report_opens_with_at_a_glance(report):
+    lines = (ROOT / "reports" / report / "README.md").read_text().splitlines()
+    headings = [i for i, line in enumerate(lines) if line.startswith("## ")]
+    assert headings and lines[headings[0]] == "## At a glance", (
+        f"reports/{report}/README.md: the first section is {lines[headings[0]]!r}")
+    end = headings[1] if len(headings) > 1 else len(lines)
+    glance = lines[headings[0]:end]
+    assert len(glance) <= 40, f"reports/{report}: At a glance has {len(glance)} lines"
+    assert any(line.startswith("![") for line in glance), "At a glance shows no figure"
+    assert any(line.startswith("|") for line in glance), "At a glance has no table"

@@ -115,9 +115,11 @@ def at_a_glance(systems: dict, references: dict) -> list[str]:
                     f"before the event ({v:.1f} against {pf['1-0']:g} %).")
     if fl and ls:
         a, b = fl["windows"]["overall"]["1-0"], ls["windows"]["overall"]["1-0"]
+        pl = paper_row("LSTM-mtn+veh", "overall") or {}
+        ahead = ("" if pf.get("1-0") is None or pl.get("1-0") is None else
+                 f" (the paper has FLDCRF {pf['1-0'] - pl['1-0']:g} points ahead)")
         said.append(f"The LSTM-(mtn+veh) is {abs(b - a):.1f} points "
-                    f"{'above' if b > a else 'below'} it in that window (the paper has "
-                    "FLDCRF 3 points ahead).")
+                    f"{'above' if b > a else 'below'} it in that window{ahead}.")
     if fl:
         bal = balanced_accuracy(fl["windows_per_type"], "2-0")
         said.append(f"Its balanced accuracy 2-0 s before the event is {bal:.1f} % (a "
