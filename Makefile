@@ -45,20 +45,23 @@ $(STAMP2): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/pystanfldcrf demo
 
-# The README's test command (also what .ci/run calls).
+TEST_WORKERS ?= auto
+# The README's test command (also what .ci/run calls). The tests run in parallel on every
+# core (pytest-xdist; TEST_WORKERS=1 runs them in one process); tests/conftest.py compiles
+# the Stan programs first, two at a time.
 # Then the Stan tests again under Stan 2.39 + cmdstanpy 2 (test-stan2).
 test: $(STAMP) $(STAMP2)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/pystanfldcrf toolchain --install 2.39
 	PYSTANFLDCRF_STAN_VERSION=2.35 $(VENV)/bin/pystanfldcrf toolchain --build
-	PYSTANFLDCRF_STAN_VERSION=2.35 $(PY) -m pytest -q
+	PYSTANFLDCRF_STAN_VERSION=2.35 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 	$(VENV)/bin/mkdocs build --strict -q
 	$(MAKE) test-stan2
 
 test-stan2: $(STAMP) $(STAMP2)
 	$(VENV2)/bin/pystanfldcrf toolchain --install 2.39 --build
 	PYSTANFLDCRF_STAN_VERSION=2.39 PYSTANFLDCRF_OTHER_GENERATION=$(abspath $(PY)) \
-	    $(PY2) -m pytest -q $(STAN_TESTS)
+	    $(PY2) -m pytest -q -n $(TEST_WORKERS) --dist loadfile $(STAN_TESTS)
 
 # The documentation site (user guide + API reference from the docstrings) into site/,
 # offline; open site/index.html. Warnings are errors, as in `make test`.

@@ -26,6 +26,7 @@ frames come in hidden sub-phases), each figure beside its reference in the same 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import resource
@@ -109,6 +110,7 @@ def time_log_prob(est: FLDCRF, xs, ys, n_sets: int, rng: np.random.Generator,
         d = est.stan_data(xs, ys)
         if grainsize is not None:
             d["grainsize"] = grainsize
+        d["n_threads"] = threads
         data.write_text(json.dumps(d))
         seconds, cpu = {}, {}
         for n in (1, n_sets):
@@ -138,7 +140,17 @@ def time_log_prob(est: FLDCRF, xs, ys, n_sets: int, rng: np.random.Generator,
 LCCRF_PAIRS = 5
 
 
-def crfsuite_run(xs, ys, xt, yt, c2: float, max_iter: int):
+#: CRFsuite keeps a state feature only when its attribute's summed value reaches
+#: feature.minfreq (default 0): on z-scored inputs that drops about half of them. Far
+#: below 0 keeps them all, so both trainers fit the same 64-parameter model.
+CRFSUITE_MINFREQ = -1e300
+
+
+def crfsuite_run(xs, ys, xt, yt, c2: float, max_iter: int,
+                 minfreq: float = CRFSUITE_MINFREQ) -> dict:
+    """Train CRFsuite (L-BFGS, L2 c2, a bias attribute, every state and transition
+    feature) in this process: wall and CPU seconds, iterations, its final loss, the
+    number of features kept, its weights and its held-out Viterbi accuracy."""
     import pycrfsuite
 
     def feats(x):
@@ -148,6 +160,7 @@ def crfsuite_run(xs, ys, xt, yt, c2: float, max_iter: int):
     for x, y in zip(xs, ys, strict=True):
         trainer.append(feats(x), [str(v) for v in y])
     trainer.set_params({"c1": 0.0, "c2": c2, "max_iterations": max_iter,
+                        "feature.minfreq": minfreq,
                         "feature.possible_transitions": True,
                         "feature.possible_states": True})
     with tempfile.TemporaryDirectory() as tmp:
@@ -160,9 +173,68 @@ def crfsuite_run(xs, ys, xt, yt, c2: float, max_iter: int):
         tagger = pycrfsuite.Tagger()
         tagger.open(path)
         pred = [np.array([int(v) for v in tagger.tag(feats(x))]) for x in xt]
+        info = tagger.info()
         tagger.close()
-    return seconds, cpu, len(iters), accuracy(pred, yt)
+    return {"seconds": seconds, "cpu": cpu, "iters": len(iters),
+            "loss": float(iters[-1]["loss"]), "n_features": len(info.state_features)
+            + len(info.transitions), "state_features": dict(info.state_features),
+            "transitions": dict(info.transitions), "acc": accuracy(pred, yt)}
 
+
+def crfsuite_objective(lc: FLDCRF, cs: dict, xs, ys) -> float:
+    """This project's objective (log-likelihood minus the prior penalty) at CRFsuite's
+    weights: the LCCRF ``lc`` with its parameters replaced by CRFsuite's."""
+    K, D = len(lc.classes_), lc.n_features_in_
+    W = np.zeros((K, D))
+    b = np.zeros(K)
+    A = np.zeros((K, K))
+    for (attr, label), w in cs["state_features"].items():
+        k = int(label)
+        if attr == "bias":
+            b[k] = w
+        else:
+            W[k, int(attr[1:])] = w
+    for (a, c), w in cs["transitions"].items():
+        A[int(a), int(c)] = w
+    m = copy.deepcopy(lc)
+    m.params_ = {**lc.params_, "emission": [W], "bias": [b], "transition": [A]}
+    return float(m.objective(xs, ys))
+
+
+def lccrf_versus_crfsuite(xs, ys, xt, yt, c2: float) -> dict:
+    """LCCRF_PAIRS alternating (FLDCRF 1/1 fit, CRFsuite fit) pairs on one data set:
+    wall times, both objectives (this project's, at each trainer's optimum), held-out
+    Viterbi accuracies, and CRFsuite with its default feature.minfreq (0) for scale."""
+    walls, cs_walls = [], []
+    for _ in range(LCCRF_PAIRS):
+        lc = FLDCRF(n_layers=1, n_states=1, partition="full", sigma2=1.0, algorithm="bfgs",
+                    random_state=0)
+        t0 = time.perf_counter()
+        lc.fit(xs, ys)
+        walls.append(time.perf_counter() - t0)
+        zs = [(x - lc.mean_) / lc.scale_ for x in xs]
+        zt = [(x - lc.mean_) / lc.scale_ for x in xt]
+        cs = crfsuite_run(zs, ys, zt, yt, c2, 2000)
+        cs_walls.append(cs["seconds"])
+    default = crfsuite_run(zs, ys, zt, yt, c2, 2000, minfreq=0.0)
+    obj_cs = crfsuite_objective(lc, cs, xs, ys)
+    ratios = [a / b for a, b in zip(walls, cs_walls, strict=True)]
+    out = {"wall": float(np.median(walls)), "cs_wall": float(np.median(cs_walls)),
+           "ratio": float(np.median(walls)) / float(np.median(cs_walls)),
+           "ratios": ratios, "objective": lc.objective_, "cs_objective": obj_cs,
+           "cs_loss": cs["loss"], "rel_obj": abs(lc.objective_ - obj_cs) / abs(obj_cs),
+           "acc": accuracy(lc.decode(xt), yt), "cs_acc": cs["acc"], "iter": lc.n_iter_,
+           "cs_iters": cs["iters"], "cs_cpu": cs["cpu"], "cs_features": cs["n_features"],
+           "n_params": sum(lc.layout_.n_params().values()),
+           "default_features": default["n_features"], "default_acc": default["acc"],
+           "default_objective": crfsuite_objective(lc, default, xs, ys),
+           "threads": lc.threads()}
+    print(f"LCCRF vs CRFsuite: {out['wall']:.3f} s vs {out['cs_wall']:.3f} s = "
+          f"{out['ratio']:.2f} x (pairs {', '.join(f'{r:.2f}' for r in ratios)}); objectives "
+          f"{out['objective']:.6f} / {obj_cs:.6f} (CRFsuite loss {cs['loss']:.6f}); "
+          f"accuracy {out['acc']:.3f} / {cs['acc']:.3f}; CRFsuite features "
+          f"{cs['n_features']} (default minfreq: {default['n_features']})", flush=True)
+    return out
 
 
 def machine() -> str:
@@ -185,9 +257,11 @@ def fit_row(m: FLDCRF, xs, ys, xt, yt, label: str) -> dict:
            "acc_filter": accuracy(m.predict(xt, mode="filter"), yt),
            "acc_smooth": accuracy(m.predict(xt, mode="smooth"), yt),
            "acc_viterbi": accuracy(m.decode(xt), yt),
-           "n_params": sum(m.layout_.n_params().values()), "objective": m.objective_}
-    print(f"{row['config']} {row['algorithm']} ({label}): fit {wall:.1f} s (Stan CPU "
-          f"{cpu:.1f} s), {row['iter']} iterations, {row['evals']} evaluations, objective "
+           "n_params": sum(m.layout_.n_params().values()), "objective": m.objective_,
+           "threads": m.threads() if label != "reference" else 1}
+    print(f"{row['config']} {row['algorithm']} ({label}, {row['threads']} threads): fit "
+          f"{wall:.1f} s (Stan CPU {cpu:.1f} s), {row['iter']} iterations, {row['evals']} "
+          f"evaluations, objective "
           f"{row['objective']:.6f}, converged={m.converged_}; held-out accuracy filter "
           f"{row['acc_filter']:.3f} smooth {row['acc_smooth']:.3f} viterbi "
           f"{row['acc_viterbi']:.3f}", flush=True)
@@ -319,6 +393,11 @@ def main(argv: list[str] | None = None) -> int:
                                       algorithm="bfgs", random_state=0),
                       xs, ys, xt, yt, "reference")
     fast23 = next(r for r in rows if r["config"] == "2/3" and r["algorithm"] == "bfgs")
+    one23 = fit_row(FLDCRF(n_layers=2, n_states=3, partition="full", sigma2=1.0,
+                           algorithm="bfgs", random_state=0, n_threads=1),
+                    xs, ys, xt, yt, "fast")
+    rel_threads = abs(fast23["objective"] - one23["objective"]) / abs(one23["objective"])
+    ratio_threads = fast23["wall"] / one23["wall"]
     rel_obj = abs(fast23["objective"] - ref_row["objective"]) / abs(ref_row["objective"])
     overhead = fit_overhead(models[(1, 1)], xs, ys)
     lc_row = rows[0]
@@ -358,25 +437,15 @@ def main(argv: list[str] | None = None) -> int:
           f"{e23['logz_cpu'] * 1e3:.1f} ms CPU", flush=True)
 
     # ------------------------------------------------------------ CRFsuite
-    lc = models[(1, 1)]
-    c2 = 1.0 / (2 * 1.0)
-    zs = [(x - lc.mean_) / lc.scale_ for x in xs]
-    zt = [(x - lc.mean_) / lc.scale_ for x in xt]
-    cs_seconds, cs_cpu, cs_iters, cs_acc = crfsuite_run(zs, ys, zt, yt, c2, 2000)
-    print(f"CRFsuite: {cs_seconds:.1f} s (CPU {cs_cpu:.1f} s), {cs_iters} iterations, "
-          f"Viterbi accuracy {cs_acc:.3f}", flush=True)
     # both fits take well under a second, so one pair is at the mercy of the moment's
-    # load: the goal's ratio is the median of LCCRF_PAIRS alternating pairs
-    pair_walls = [(lc_row["wall"], cs_seconds)]
-    for _ in range(LCCRF_PAIRS - 1):
-        t0 = time.perf_counter()
-        FLDCRF(n_layers=1, n_states=1, partition="full", sigma2=1.0, algorithm="bfgs",
-               random_state=0).fit(xs, ys)
-        pair_walls.append((time.perf_counter() - t0, crfsuite_run(zs, ys, zt, yt, c2,
-                                                                  2000)[0]))
-    lc_wall = float(np.median([a for a, _ in pair_walls]))
-    cs_wall = float(np.median([b for _, b in pair_walls]))
-    pair_ratios = [a / b for a, b in pair_walls]
+    # load: the goal's ratio is the median of LCCRF_PAIRS alternating pairs, on the
+    # report's data and on a second synthetic set of the same size
+    c2 = 1.0 / (2 * 1.0)
+    lccrf = {"report": lccrf_versus_crfsuite(xs, ys, xt, yt, c2)}
+    xs2, ys2 = synthetic(n_train, T, D, seed=2)
+    xt2, yt2 = synthetic(n_test, T, D, seed=3)
+    lccrf["second"] = lccrf_versus_crfsuite(xs2, ys2, xt2, yt2, c2)
+    cmp = lccrf["report"]
 
     # ----------------------------------------------------------- streaming
     lat, lat_exact = streaming(m23, xt)
@@ -389,7 +458,6 @@ def main(argv: list[str] | None = None) -> int:
     cmd = "  .venv/bin/python benchmarks/bench_fldcrf.py" + (" --quick" if args.quick else "")
     ratio_grad = e23["fast_cpu"] / e23["logz_cpu"]
     ratio_fs = fs_cpu / e23["logz_cpu"]
-    ratio_crf = lc_wall / cs_wall
     p99 = float(np.percentile(lat, 99))
     goals = [
         ("Stan log density + gradient, 2/3, 15k frames (CPU)",
@@ -401,9 +469,28 @@ def main(argv: list[str] | None = None) -> int:
          f"{fast23['wall']:.1f} s, objective {fast23['objective']:.6f} (relative difference "
          f"{rel_obj:.1e})", "< 20 s, objective within 1e-6",
          fast23["wall"] < 20 and rel_obj <= 1e-6),
-        (f"LCCRF 1/1 fit vs CRFsuite, same data (wall, median of {LCCRF_PAIRS} pairs)",
-         f"CRFsuite {cs_wall:.2f} s", f"{lc_wall:.2f} s = {ratio_crf:.1f} x (pairs "
-         f"{min(pair_ratios):.1f} .. {max(pair_ratios):.1f} x)", "<= 2x", ratio_crf <= 2.0),
+        (f"LCCRF 1/1 fit vs CRFsuite, same data (wall, median of {LCCRF_PAIRS} pairs; "
+         "issue 15)", f"CRFsuite {cmp['cs_wall']:.2f} s",
+         f"{cmp['wall']:.2f} s = {cmp['ratio']:.2f} x", "<= 2x", cmp["ratio"] <= 2.0),
+    ]
+    for key, name in (("report", "this report's data"), ("second", "a second synthetic set")):
+        r = lccrf[key]
+        goals.append((
+            f"LCCRF 1/1 fit vs CRFsuite, {name} (wall, median of {LCCRF_PAIRS} pairs; "
+            "issue 33)",
+            f"CRFsuite {r['cs_wall']:.3f} s, objective {r['cs_objective']:.6f}, held-out "
+            f"accuracy {r['cs_acc']:.3f}",
+            f"{r['wall']:.3f} s = {r['ratio']:.2f} x (pairs {min(r['ratios']):.2f} .. "
+            f"{max(r['ratios']):.2f} x), objective {r['objective']:.6f} (relative "
+            f"difference {r['rel_obj']:.1e}), accuracy {r['acc']:.3f}",
+            "<= 1.0x, objectives within 1e-4, same accuracy",
+            r["ratio"] <= 1.0 and r["rel_obj"] <= 1e-4 and r["acc"] == r["cs_acc"]))
+    goals += [
+        ("2/3 BFGS fit, 2 threads vs 1 (wall; issue 33)",
+         f"1 thread {one23['wall']:.1f} s, objective {one23['objective']:.6f}",
+         f"{fast23['threads']} threads {fast23['wall']:.1f} s = {ratio_threads:.2f} x, "
+         f"objective {fast23['objective']:.6f} (relative difference {rel_threads:.1e})",
+         "<= 0.6x, objective within 1e-6", ratio_threads <= 0.6 and rel_threads <= 1e-6),
         ("numpy filter + smooth, 15k frames, 2/3 (CPU)",
          f"per-sequence log space {old_cpu * 1e3:.0f} ms",
          f"{fs_cpu * 1e3:.1f} ms = {ratio_fs:.2f} x the log Z pass", "<= 3x the log Z pass",
@@ -437,7 +524,7 @@ def main(argv: list[str] | None = None) -> int:
         "`stan/fldcrf_likelihood.hpp`), the reference `stan/fldcrf_reference.stan` (forward "
         "algorithm in Stan, reverse-mode autodiff).",
         "",
-        "## Goals (issue 15), each beside its reference from the same run",
+        "## Goals (issues 15 and 33), each beside its reference from the same run",
         "",
         "| measure | reference (same run) | now | goal | |",
         "|---|---|---|---|---|",
@@ -463,27 +550,29 @@ def main(argv: list[str] | None = None) -> int:
         "(`algorithm=\"lbfgs\"`) "
         f"reaches {rows[4]['objective']:.6f} in {rows[4]['wall']:.1f} s.",
         f"- LCCRF vs CRFsuite: the 1/1 fit spends {lc_row['cpu']:.2f} s of Stan CPU "
-        f"(optimisation) inside {lc_row['optimizer']:.2f} s of the Stan process (start, "
-        f"reading a {sum(map(len, xs)) * D} number data file, writing the CSV) and "
-        f"{overhead['prep'] + overhead['json']:.2f} s preparing and writing the data; "
-        "CRFsuite trains in-process on data in memory. Per step: "
+        f"({lc_row['threads']} threads) inside {lc_row['optimizer']:.2f} s of the Stan "
+        f"process (start, reading a {sum(map(len, xs)) * D} number data file, writing the "
+        f"CSV) and {overhead['prep'] + overhead['json']:.2f} s preparing and writing the "
+        "data; CRFsuite trains in-process on data in memory, on one core. Per step: "
         f"{lc_row['cpu'] / max(1, lc_row['evals']) * 1e3:.1f} ms of Stan CPU per log density "
         f"+ gradient evaluation ({lc_row['evals']} of them) against "
-        f"{cs_cpu / max(1, cs_iters) * 1e3:.1f} ms per CRFsuite iteration ({cs_iters}): the "
-        "gap is per-evaluation work, not process overhead. The 15k x 29 emission product is "
-        "differentiated by Stan's reverse mode outside the C++ likelihood; moving it inside "
-        "is the next lever (not measured here).",
+        f"{cmp['cs_cpu'] / max(1, cmp['cs_iters']) * 1e3:.1f} ms per CRFsuite iteration "
+        f"({cmp['cs_iters']}). The state potentials W x_t + b and their gradient are "
+        "computed inside the C++ likelihood (one Eigen product per layer and block of "
+        "sequences, in the same pass as forward-backward) and the blocks are shared by the "
+        "threads.",
         jaad_protocol_reason(),
         "",
         "## Training (Stan BFGS through cmdstanpy)",
         "",
-        "| L/N | algorithm | program | parameters | fit wall time (s) | Stan CPU time (s) | "
-        "iterations | gradient evaluations | converged | objective | held-out accuracy "
-        "filter / smooth / Viterbi |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| L/N | algorithm | program | threads | parameters | fit wall time (s) | Stan CPU "
+        "time (s) | iterations | gradient evaluations | converged | objective | held-out "
+        "accuracy filter / smooth / Viterbi |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in [*rows, ref_row]:
-        lines.append(f"| {r['config']} | {r['algorithm']} | {r['program']} | {r['n_params']} | "
+    for r in [*rows, one23, ref_row]:
+        lines.append(f"| {r['config']} | {r['algorithm']} | {r['program']} | {r['threads']} | "
+                     f"{r['n_params']} | "
                      f"{r['wall']:.1f} | {r['cpu']:.1f} | {r['iter']} | {r['evals']} | "
                      f"{'yes' if r['converged'] else 'no'} | {r['objective']:.6f} | "
                      f"{r['acc_filter']:.3f} / {r['acc_smooth']:.3f} / "
@@ -537,15 +626,34 @@ def main(argv: list[str] | None = None) -> int:
         "## LCCRF (1/1): this project versus CRFsuite",
         "",
         f"Same standardised data; L2 only with the same penalty (CRFsuite c2 = {c2} = "
-        "1 / (2 sigma2), c1 = 0), a bias attribute, all transitions; CRFsuite's L-BFGS.",
-        "Accuracy: held-out, Viterbi labels for both (CRFsuite's tagger decodes offline).",
+        "1 / (2 sigma2), c1 = 0), a bias attribute, all states and transitions, and "
+        f"feature.minfreq = {CRFSUITE_MINFREQ:g} so that CRFsuite keeps every state feature "
+        "(its default, 0, drops each feature whose summed attribute value is below 0: on "
+        "z-scored inputs about half of them). Both fit the same model "
+        f"({cmp['n_params']} parameters; CRFsuite kept {cmp['cs_features']} features). "
+        "CRFsuite's L-BFGS against Stan's BFGS "
+        f"on {cmp['threads']} threads; times are the medians of {LCCRF_PAIRS} alternating "
+        "pairs. Objective: this project's (log-likelihood minus the prior penalty, "
+        "`FLDCRF.objective`) at each trainer's weights; CRFsuite's own final loss is its "
+        "negative. Accuracy: held-out, Viterbi labels for both.",
         "",
-        "| trainer | wall time (s) | CPU time (s) | iterations | held-out accuracy (Viterbi) |",
-        "|---|---|---|---|---|",
-        f"| pystanfldcrf FLDCRF 1/1 (Stan BFGS) | {lc_row['wall']:.2f} | {lc_row['cpu']:.2f} | "
-        f"{lc_row['iter']} | {lc_row['acc_viterbi']:.3f} |",
-        f"| CRFsuite (python-crfsuite, L-BFGS) | {cs_seconds:.2f} | {cs_cpu:.2f} | {cs_iters} | "
-        f"{cs_acc:.3f} |",
+        "| data | trainer | wall time (s) | iterations | objective | held-out accuracy "
+        "(Viterbi) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for key, name in (("report", "this report's"), ("second", "second synthetic set")):
+        r = lccrf[key]
+        lines += [
+            f"| {name} | pystanfldcrf FLDCRF 1/1 (Stan BFGS) | {r['wall']:.3f} | {r['iter']} | "
+            f"{r['objective']:.6f} | {r['acc']:.3f} |",
+            f"| {name} | CRFsuite (python-crfsuite, L-BFGS) | {r['cs_wall']:.3f} | "
+            f"{r['cs_iters']} | {r['cs_objective']:.6f} (loss {r['cs_loss']:.6f}) | "
+            f"{r['cs_acc']:.3f} |",
+            f"| {name} | CRFsuite, default feature.minfreq = 0 | | | "
+            f"{r['default_objective']:.6f} ({r['default_features']} features) | "
+            f"{r['default_acc']:.3f} |",
+        ]
+    lines += [
         "",
         "The 1/1 wall time includes the Stan process start and the data file (see above);",
         "CRFsuite runs inside this process on data already in memory.",

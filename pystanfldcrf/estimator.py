@@ -57,7 +57,7 @@ FORMAT_VERSION = 1
 #: constructor settings of every estimator, in the order of ``get_params``
 SETTINGS = ("n_layers", "n_states", "partition", "sigma2", "standardize", "algorithm",
             "n_restarts", "random_state", "layer_inputs", "init_scale", "max_iter",
-            "tol_rel_grad", "tol_rel_obj", "grainsize")
+            "tol_rel_grad", "tol_rel_obj", "grainsize", "n_threads")
 
 _FORMATS: dict[str, str] = {}      # model file format -> estimator class name
 
@@ -160,6 +160,29 @@ def _jsonable(value: Any) -> Any:
     raise TypeError(f"cannot store {type(value).__name__} in an FLDCRF model file")
 
 
+# ----------------------------------------------------------------- threads
+THREADS_ENV = "PYSTANFLDCRF_THREADS"
+
+
+def default_threads() -> int:
+    """Threads of a fit whose ``n_threads`` is None: $PYSTANFLDCRF_THREADS when set (the
+    nested protocol sets it in its workers so that jobs x threads fit the cores), else
+    every core this process may use."""
+    env = os.environ.get(THREADS_ENV)
+    if env:
+        try:
+            value = int(env)
+        except ValueError:
+            value = 0
+        if value < 1:
+            raise ValueError(f"{THREADS_ENV} must be an integer >= 1, got {env!r}")
+        return value
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
 # ----------------------------------------------------------------- programs
 def stan_file(program: str) -> Path:
     """The installed Stan program ``program`` (``fldcrf``, ``fldcrf_reference``,
@@ -214,7 +237,7 @@ class FLDCRFEstimator:
                  random_state: int | None = 0, layer_inputs: list[list[int]] | None = None,
                  init_scale: float = 0.1, max_iter: int = 2000,
                  tol_rel_grad: float | None = None, tol_rel_obj: float | None = None,
-                 grainsize: int | None = None) -> None:
+                 grainsize: int | None = None, n_threads: int | None = None) -> None:
         given = locals()        # every argument is stored as given (scikit-learn convention)
         for name in SETTINGS:
             setattr(self, name, given[name])
@@ -231,6 +254,8 @@ class FLDCRFEstimator:
         _check_int(self.max_iter, "max_iter")
         if self.grainsize is not None:
             _check_int(self.grainsize, "grainsize")
+        if self.n_threads is not None:
+            _check_int(self.n_threads, "n_threads")
         for name in ("tol_rel_grad", "tol_rel_obj"):
             value = getattr(self, name)
             if value is not None and not _is_positive_finite(value):
@@ -421,7 +446,13 @@ class FLDCRFEstimator:
             "inputs": [c + 1 for cols in layout.layer_inputs for c in cols],
             "sigma2": [sig[g] for g in PARAM_GROUPS],
             "seq_weight": np.asarray(weights, dtype=float).tolist(),
+            "n_threads": self.threads(),
         }
+
+    def threads(self) -> int:
+        """Threads one fit's log density and gradient run on: ``n_threads``, or (None)
+        the default: :func:`default_threads`."""
+        return default_threads() if self.n_threads is None else int(self.n_threads)
 
     def stan_data(self, X: Any, y: Any, lengths: Any = None,
                   sample_weight: Any = None) -> dict[str, Any]:

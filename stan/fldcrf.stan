@@ -21,11 +21,14 @@
 functions {
 #include fldcrf_common.stanfunctions
 
-  /* sum_n w_n (log sum over clamped paths - log sum over paths in `space`); see
-     fldcrf_likelihood.hpp. phi: sum(S) x F state potentials, frames packed as in X. */
-  real fldcrf_log_lik(matrix phi, vector psi, vector transition, array[] int S,
-                      array[] int T, vector weight, array[] int space,
-                      array[,] int clamp_sets, array[] int clamp_of);
+  /* sum_n w_n log P(y_n | x_n) with the state potentials [W_l, b_l] [x_t[C_l]; 1] of
+     every layer (xt1: layer_inputs_with_ones), the influence potential psi of every joint
+     state and the transitions; sums over the clamp paths and over the partition space
+     with forward-backward, on n_threads threads. See fldcrf_likelihood.hpp. */
+  real fldcrf_log_lik(matrix xt1, vector emission, vector bias, array[] int S,
+                      array[] int n_inputs, vector psi, vector transition, array[] int T,
+                      vector weight, array[] int space, array[,] int clamp_sets,
+                      array[] int clamp_of, int n_threads);
 }
 
 data {
@@ -45,6 +48,7 @@ data {
                                            // influence
   int<lower=1> grainsize;                  // (used by fldcrf_reference.stan only)
   vector<lower=0>[n_seq] seq_weight;       // w_n: objective sum_n w_n log P(y_n | x_n)
+  int<lower=1> n_threads;                  // threads the likelihood's sums run on
 }
 
 transformed data {
@@ -88,7 +92,6 @@ model {
   // Gaussian prior per parameter group (the objective's penalty, constants dropped)
   target += gaussian_prior_kernel(emission, bias, transition, influence, sigma2);
   // sum_n w_n log P(y_n | x_n)
-  target += fldcrf_log_lik(state_potentials(xt1, emission, bias, S, n_inputs),
-                           influence_potential(influence, S), transition, S, T, seq_weight,
-                           space, rows_of, y);
+  target += fldcrf_log_lik(xt1, emission, bias, S, n_inputs, influence_potential(influence, S),
+                           transition, T, seq_weight, space, rows_of, y, n_threads);
 }

@@ -21,10 +21,14 @@
 functions {
 #include fldcrf_common.stanfunctions
 
-  /* See fldcrf_likelihood.hpp. */
-  real fldcrf_log_lik(matrix phi, vector psi, vector transition, array[] int S,
-                      array[] int T, vector weight, array[] int space,
-                      array[,] int clamp_sets, array[] int clamp_of);
+  /* sum_n w_n log P(y_n | x_n) with the state potentials [W_l, b_l] [x_t[C_l]; 1] of
+     every layer (xt1: layer_inputs_with_ones), the influence potential psi of every joint
+     state and the transitions; sums over the clamp paths and over the partition space
+     with forward-backward, on n_threads threads. See fldcrf_likelihood.hpp. */
+  real fldcrf_log_lik(matrix xt1, vector emission, vector bias, array[] int S,
+                      array[] int n_inputs, vector psi, vector transition, array[] int T,
+                      vector weight, array[] int space, array[,] int clamp_sets,
+                      array[] int clamp_of, int n_threads);
 }
 
 data {
@@ -42,6 +46,7 @@ data {
   vector<lower=0>[4] sigma2;               // prior variances: emission, bias, transition,
                                            // influence
   vector<lower=0>[n_seq] seq_weight;       // w_n: objective sum_n w_n log P(y_n | x_n)
+  int<lower=1> n_threads;                  // threads the likelihood's sums run on
 }
 
 transformed data {
@@ -104,7 +109,6 @@ parameters {
 
 model {
   target += gaussian_prior_kernel(emission, bias, transition, influence, sigma2);
-  target += fldcrf_log_lik(state_potentials(xt1, emission, bias, S, n_inputs),
-                           influence_potential(influence, S), transition, S, T, seq_weight,
-                           space, tuple_rows, tuple_of);
+  target += fldcrf_log_lik(xt1, emission, bias, S, n_inputs, influence_potential(influence, S),
+                           transition, T, seq_weight, space, tuple_rows, tuple_of, n_threads);
 }

@@ -141,6 +141,7 @@ def test_fit_option_errors(tmp_path, capsys, train_df):
                   "'emision'", out=out)
     assert_cli_error(capsys, ["fit", t, "--sigma2", "-1", "-o", out], "--sigma2", out=out)
     assert_cli_error(capsys, ["fit", t, "--restarts", "0", "-o", out], "--restarts", out=out)
+    assert_cli_error(capsys, ["fit", t, "--threads", "0", "-o", out], "--threads", out=out)
     assert_cli_error(capsys, ["fit", t, "-o", tmp_path / "no" / "m.json"], "-o/--output",
                   "does not exist")
     assert_cli_error(capsys, ["fit", tmp_path / "missing.csv", "-o", out], "missing.csv",

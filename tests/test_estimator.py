@@ -22,6 +22,7 @@ BAD = [
     ("n_restarts", dict(n_restarts=0), r"n_restarts must be an integer >= 1"),
     ("max_iter", dict(max_iter=2.5), r"max_iter must be an integer >= 1, got 2\.5"),
     ("grainsize", dict(grainsize=0), r"grainsize must be an integer >= 1"),
+    ("n_threads", dict(n_threads=0), r"n_threads must be an integer >= 1, got 0"),
     ("tol_rel_grad", dict(tol_rel_grad=-1.0), r"tol_rel_grad must be a positive finite"),
     ("tol_rel_obj", dict(tol_rel_obj=float("inf")), r"tol_rel_obj must be a positive finite"),
     ("init_scale", dict(init_scale=0), r"init_scale must be a positive finite number"),

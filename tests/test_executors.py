@@ -18,6 +18,7 @@ from pystanfldcrf.evaluation.executors import (
     InlineExecutor,
     ProcessPoolFitExecutor,
     make_executor,
+    threads_per_job,
 )
 
 distributed = pytest.importorskip("distributed")
@@ -258,3 +259,22 @@ def test_tls_options_are_checked(tmp_path):
     with pytest.raises(ValueError, match="--tls-cert: file not found: .*missing.pem"):
         make_executor("tls://127.0.0.1:8786", 1,
                       tls={"ca_file": __file__, "cert": str(tmp_path / "missing.pem")})
+
+
+def _fit_threads():
+    from pystanfldcrf import FLDCRF
+    return FLDCRF().threads()
+
+
+def test_pool_workers_divide_the_cores_between_their_fits(monkeypatch):
+    """jobs x threads never exceeds the cores: each of the pool's workers gives its fits
+    cores // jobs threads by default; PYSTANFLDCRF_THREADS set by the user wins."""
+    monkeypatch.delenv("PYSTANFLDCRF_THREADS", raising=False)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(8)))
+    assert [threads_per_job(j) for j in (1, 2, 3, 8, 16)] == [8, 4, 2, 1, 1]
+    monkeypatch.setenv("PYSTANFLDCRF_THREADS", "3")
+    assert threads_per_job(2) == 3
+    monkeypatch.undo()
+    cores = len(os.sched_getaffinity(0))
+    with ProcessPoolFitExecutor(2) as ex:
+        assert ex.submit(_fit_threads).result() == max(1, cores // 2)

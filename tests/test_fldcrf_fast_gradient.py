@@ -195,3 +195,45 @@ def test_fit_reaches_the_reference_programs_optimum(single, partition):
     for g in ("emission", "bias", "transition"):
         for a, b in zip(fast.params_[g], ref.params_[g], strict=True):
             np.testing.assert_allclose(a, b, atol=1e-3)
+
+
+def _with_threads(data, n):
+    return {**data, "n_threads": n}
+
+
+@pytest.mark.parametrize("case, scale", [(SINGLE[3], 1.0), (SINGLE[5], 1.0),
+                                         (SINGLE[4], 1.0), (SINGLE[3], 300.0)])
+def test_threads_give_the_single_thread_density_and_gradient(single, case, scale):
+    """The sequences shared by 2, 3 or more threads (more than sequences: capped) give
+    the one-thread log density and gradient to the last bit (the likelihood's split into
+    blocks does not depend on the threads), also on the exact log-space path (scale 300)
+    and with zero sequence weights."""
+    fast, _ = single
+    layout, params, _, _, data = _single_problem(case, seed=14, scale=scale)
+    lp1, g1 = _log_prob(fast, layout, params, _with_threads(data, 1))
+    for n in (2, 3, 8):
+        lp, g = _log_prob(fast, layout, params, _with_threads(data, n))
+        assert lp == lp1
+        np.testing.assert_array_equal(g, g1)
+
+
+def test_multilabel_threads_give_the_single_thread_result(multi):
+    fast, _ = multi
+    layout, params, _, _, data = _multi_problem(MULTI[1], seed=24)
+    lp1, g1 = _log_prob(fast, layout, params, _with_threads(data, 1))
+    lp2, g2 = _log_prob(fast, layout, params, _with_threads(data, 2))
+    assert lp2 == lp1
+    np.testing.assert_array_equal(g2, g1)
+
+
+def test_threads_reach_the_single_thread_optimum(single):
+    rng = np.random.default_rng(32)
+    xs = [rng.normal(size=(int(t), 3)) for t in rng.integers(8, 20, size=12)]
+    ys = [(x[:, 0] + 0.5 * rng.normal(size=len(x)) > 0).astype(int) for x in xs]
+    one = FLDCRF(n_layers=2, n_states=2, random_state=3, n_threads=1).fit(xs, ys)
+    two = FLDCRF(n_layers=2, n_states=2, random_state=3, n_threads=2).fit(xs, ys)
+    assert two.stan_data(xs, ys)["n_threads"] == 2
+    assert two.objective_ == one.objective_
+    for g in ("emission", "bias", "transition"):
+        for a, b in zip(two.params_[g], one.params_[g], strict=True):
+            np.testing.assert_array_equal(a, b)

@@ -116,6 +116,9 @@ def add_training_options(p: argparse.ArgumentParser) -> None:
                    help="Stan's relative gradient tolerance (default Stan's, 1e7)")
     g.add_argument("--tol-rel-obj", type=float, default=None, metavar="T",
                    help="Stan's relative objective tolerance (default Stan's, 1e4)")
+    g.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="threads one fit's log density and gradient run on (default: every "
+                        "core this process may use)")
     g.add_argument("--require-converged", action="store_true",
                    help="exit 1 without writing the model when the optimizer did not "
                         "converge (default: write it and warn)")
@@ -152,7 +155,7 @@ OPTION_OF_SETTING: dict[str, str] = {
     "n_layers": "--layers", "n_states": "--states", "partition": "--partition",
     "sigma2": "--sigma2", "n_restarts": "--restarts", "algorithm": "--algorithm",
     "max_iter": "--max-iter", "init_scale": "--init-scale", "tol_rel_grad": "--tol-rel-grad",
-    "tol_rel_obj": "--tol-rel-obj",
+    "tol_rel_obj": "--tol-rel-obj", "n_threads": "--threads",
 }
 
 
@@ -167,7 +170,8 @@ def model_settings(args: argparse.Namespace) -> dict[str, Any]:
     if hasattr(args, "restarts"):
         out.update(n_restarts=args.restarts, algorithm=args.algorithm, max_iter=args.max_iter,
                    random_state=args.seed, init_scale=args.init_scale,
-                   tol_rel_grad=args.tol_rel_grad, tol_rel_obj=args.tol_rel_obj)
+                   tol_rel_grad=args.tol_rel_grad, tol_rel_obj=args.tol_rel_obj,
+                   n_threads=args.threads)
     return out
 
 

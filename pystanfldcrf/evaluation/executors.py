@@ -29,6 +29,11 @@ of one machine share the toolchain's build cache and its lock, so a program is c
 once per machine (once in all for a cache on a shared file system), never per fit.
 Workers that join later compile on their first fit, under the same lock.
 
+Threads: a fit's log density runs on ``n_threads`` threads (default every core, see
+:func:`pystanfldcrf.estimator.default_threads`). The local pool and the LocalCluster give
+their ``jobs`` workers ``PYSTANFLDCRF_THREADS = max(1, cores // jobs)``, so that jobs x
+threads never exceeds the cores (unless PYSTANFLDCRF_THREADS is already set).
+
 ``make_executor(scheduler, jobs)`` picks one from the CLI's ``--scheduler`` / ``--jobs``;
 :func:`run_tasks` is the loop every sweep runs on an executor (keep its slots busy, hand
 back each result as it finishes, cancel what is left after an error).
@@ -37,6 +42,7 @@ back each result as it finishes, cancel what is left after an error).
 from __future__ import annotations
 
 import logging
+import os
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -46,6 +52,21 @@ logger = logging.getLogger(__name__)
 
 DASK_HINT = ('Dask is not installed: pip install "distributed>=2024.1" '
              '(or pip install -e ".[dask]")')
+
+
+def threads_per_job(jobs: int) -> int:
+    """Threads each of ``jobs`` concurrent fits may use: the usable cores divided between
+    them ($PYSTANFLDCRF_THREADS when set)."""
+    from pystanfldcrf.estimator import THREADS_ENV, default_threads
+    if os.environ.get(THREADS_ENV):
+        return default_threads()
+    return max(1, default_threads() // max(1, int(jobs)))
+
+
+def _set_threads(n: int) -> None:
+    """Worker initializer: the default thread count of the fits of this worker."""
+    from pystanfldcrf.estimator import THREADS_ENV
+    os.environ[THREADS_ENV] = str(n)
 
 
 class FitExecutor:
@@ -119,7 +140,9 @@ class ProcessPoolFitExecutor(FitExecutor):
             raise ValueError(f"jobs must be at least 1, got {jobs}")
         self.jobs = int(jobs)
         self.name = f"process pool of {self.jobs}"
-        self._pool: ProcessPoolExecutor | None = ProcessPoolExecutor(max_workers=self.jobs)
+        self._pool: ProcessPoolExecutor | None = ProcessPoolExecutor(
+            max_workers=self.jobs, initializer=_set_threads,
+            initargs=(threads_per_job(self.jobs),))
 
     @property
     def slots(self) -> int:
@@ -201,9 +224,11 @@ class DaskFitExecutor(FitExecutor):
         elif scheduler == "local":
             if n_workers < 1:
                 raise ValueError(f"n_workers must be at least 1, got {n_workers}")
+            from pystanfldcrf.estimator import THREADS_ENV
             self._cluster = distributed.LocalCluster(
                 n_workers=int(n_workers), threads_per_worker=1, processes=True,
-                dashboard_address=":0")
+                dashboard_address=":0",
+                env={THREADS_ENV: str(threads_per_job(int(n_workers)))})
             self.client = distributed.Client(self._cluster)
             self.name = f"dask LocalCluster of {n_workers} workers"
         else:
