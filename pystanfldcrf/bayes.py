@@ -221,6 +221,10 @@ def fit_posterior(est: Any, model: Any, data: dict[str, Any], chains: int = 4,
     inits = [layout.pack(layout.random_params(rng, float(est.init_scale)))
              for _ in range(int(chains))]
     stan_seed = int(rng.integers(1, 2**31 - 1))
+    parallel = parallel_chains or min(int(chains), 2)
+    if getattr(est, "n_threads", None) is None and "n_threads" in data:
+        # the chains run side by side: their threads share the cores
+        data = {**data, "n_threads": max(1, int(data["n_threads"]) // int(parallel))}
     t0 = time.perf_counter()
     from pystanfldcrf.toolchain import quiet_cmdstanpy
 
@@ -229,7 +233,7 @@ def fit_posterior(est: Any, model: Any, data: dict[str, Any], chains: int = 4,
                            iter_sampling=int(iter_sampling), thin=int(thin), seed=stan_seed,
                            inits=inits, adapt_delta=float(adapt_delta),
                            max_treedepth=int(max_treedepth), show_progress=False,
-                           metric=metric, parallel_chains=parallel_chains or min(int(chains), 2))
+                           metric=metric, parallel_chains=parallel)
     seconds = time.perf_counter() - t0
     idata = az.from_cmdstanpy(posterior=fit)
     diag = diagnostics(idata)
