@@ -75,6 +75,11 @@ class FLDCRF(FLDCRFEstimator):
     grainsize : int, optional
         reduce_sum grain in sequences (None: all sequences in one task; the default build
         runs reduce_sum serially, see reports/performance.md).
+    n_threads : int, optional
+        Threads one fit's log density and gradient run on (the sequences are shared by
+        the threads; the result is the same to the last bit for any number). None:
+        $PYSTANFLDCRF_THREADS, else every core this process may use; the nested
+        protocol's workers divide the cores between them.
 
     Attributes
     ----------
