@@ -227,8 +227,11 @@ def test_real_cmdstan_is_used_when_present(tmp_path, monkeypatch):
 
 def test_cache_folder_follows_the_environment(tmp_path, monkeypatch):
     monkeypatch.delenv("CMDSTAN", raising=False)
+    # info() reports the folder compile() uses (asked before moving the cache: an empty
+    # cache holds no downloaded Stan version, so under Stan 2.39 it has nothing to describe)
+    assert toolchain.info().cache_dir == toolchain.cache_dir()
     monkeypatch.setenv("PYSTANFLDCRF_CACHE", str(tmp_path / "c"))
-    assert toolchain.info().cache_dir == tmp_path / "c"
+    assert toolchain.cache_dir() == tmp_path / "c"
     monkeypatch.delenv("PYSTANFLDCRF_CACHE")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert toolchain.cache_dir() == tmp_path / "xdg" / "pystanfldcrf"
