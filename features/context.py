@@ -36,6 +36,14 @@ VEHICLE_COLUMNS: list[str] = ["ncl", "ncr", "nclf", "ncrf"]
 #: beyond the paper (the simulated NTU set's two-camera context): the same four numbers of
 #: the nearest *approaching* vehicle of each side, and each side's time to arrival (s)
 APPROACHING_COLUMNS: list[str] = ["ncl_app", "ncr_app", "nclf_app", "ncrf_app", "tal", "tar"]
+#: beyond the paper (simulated NTU set, :mod:`pystanfldcrf.experiments.ntu_sim.kerb`): the
+#: pedestrian's distance (m), speed (m/s) and time (s) to the kerb
+KERB_COLUMNS: list[str] = ["dk", "vk", "ttk"]
+#: beyond the paper: perceived margins (s) against the nearest approaching vehicle of the
+#: left / right side and their minimum
+MARGIN_COLUMNS: list[str] = ["mgl", "mgr", "mg"]
+#: beyond the paper: one-hot cells of (margin bin i, time-to-kerb bin j)
+BASIS_COLUMNS: list[str] = [f"mg{i}_tk{j}" for i in range(5) for j in range(4)]
 EGO_VELOCITIES = ("stopped", "moving_slow", "moving_fast")
 EGO_COLUMNS: list[str] = ["ego_dep"] + [f"ego_vel_{v}" for v in EGO_VELOCITIES]
 #: JAAD's five ego-vehicle actions; the "actions" encoding one-hots them as annotated, with

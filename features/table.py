@@ -12,8 +12,11 @@ from ._validate import as_boxes, as_observed
 from .camera import Camera
 from .context import (
     APPROACHING_COLUMNS,
+    BASIS_COLUMNS,
     EGO_ACTION_COLUMNS,
     EGO_COLUMNS,
+    KERB_COLUMNS,
+    MARGIN_COLUMNS,
     STATIC_COLUMNS,
     VEHICLE_COLUMNS,
     ego_context,
@@ -46,6 +49,11 @@ FEATURE_GROUPS: dict[str, list[str]] = {
     "sta": STATIC_COLUMNS,
     # beyond the paper: approaching vehicles and their time to arrival (simulated NTU set)
     "vta": APPROACHING_COLUMNS,
+    # beyond the paper (simulated NTU set): the pedestrian's distance / speed / time to the
+    # kerb, perceived margins against the approaching vehicles, margin x time-to-kerb cells
+    "krb": KERB_COLUMNS,
+    "mrg": MARGIN_COLUMNS,
+    "int": BASIS_COLUMNS,
 }
 
 _SET_NAMES = ["mtn", "mtn+spa", "mtn+veh", "mtn+spa+veh", "mtn+sta", "mtn+spa+sta",

@@ -33,9 +33,17 @@ from typing import Any
 
 import numpy as np
 
-from pystanfldcrf.evaluation import CVData, get_family, run_nested_cv, system_entry, system_name
+from pystanfldcrf.evaluation import (
+    CVData,
+    FLDCRFFamily,
+    get_family,
+    run_nested_cv,
+    system_entry,
+    system_name,
+)
 from pystanfldcrf.evaluation.labels import training_labels
 from pystanfldcrf.evaluation.metrics import ScoredSequences
+from pystanfldcrf.evaluation.protocol import FitResult
 from pystanfldcrf.evaluation.records import fingerprint, load_record, record_path, save_record
 from pystanfldcrf.features import feature_columns
 from pystanfldcrf.simulator import SimulationConfig
@@ -120,6 +128,8 @@ class ExperimentConfig:
     def grid(self, model: str) -> list[dict]:
         if model in self.settings:
             return [dict(s) for s in self.settings[model]]
+        if model == "fldcrf-pl":
+            return [dict(s) for s in PER_LAYER_GRID]
         return family_of(model, self).settings(self.quick)
 
     def protocol(self) -> dict:
@@ -143,10 +153,91 @@ def fldcrf_sigma2(cfg: ExperimentConfig) -> float | dict[str, float]:
     return out
 
 
-def family_of(model: str, cfg: ExperimentConfig):
-    """The model family of ``model`` with the experiment's options."""
-    if model == "fldcrf":
+#: beyond the paper, the FLDCRF variants of the simulated set's round
+#: (reports/simulated/studies/fldcrf_gap.md): "fldcrf-pl", the interaction variant with
+#: per-layer inputs (2 layers: layer 1 the pedestrian's columns, layer 2 the traffic's),
+#: and "fldcrf-bal", FLDCRF's fits with the prior-corrected decision (P(class) over the
+#: class's share of the training frames)
+FLDCRF_VARIANTS = ("fldcrf-pl", "fldcrf-bal")
+#: feature groups read by the pedestrian layer of "fldcrf-pl" (the rest: the traffic layer)
+PEDESTRIAN_GROUPS = ("mtn", "spa", "krb")
+#: the grid of "fldcrf-pl": the paper's two-layer settings
+PER_LAYER_GRID: list[dict] = [{"n_layers": 2, "n_states": k} for k in (1, 2, 3)]
+
+
+def pedestrian_traffic_split(feature_set: str, columns: list[str]) -> list[list[int]]:
+    """Column indices of (pedestrian layer, traffic layer) for "fldcrf-pl"."""
+    from pystanfldcrf.features.table import FEATURE_GROUPS
+
+    ped = {c for g in feature_set.split("+") if g in PEDESTRIAN_GROUPS
+           for c in FEATURE_GROUPS[g]}
+    split = [[i for i, c in enumerate(columns) if c in ped],
+             [i for i, c in enumerate(columns) if c not in ped]]
+    if not all(split):
+        raise ValueError(f"feature set {feature_set!r}: per-layer inputs need pedestrian "
+                         f"({PEDESTRIAN_GROUPS}) and traffic columns")
+    return split
+
+
+class PerLayerFLDCRFFamily(FLDCRFFamily):
+    """FLDCRF with per-layer inputs (``layer_inputs``) for two-layer settings."""
+
+    name = "fldcrf-pl"
+
+    def __init__(self, layer_inputs: list[list[int]], **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.layer_inputs = [list(map(int, c)) for c in layer_inputs]
+
+    def settings(self, quick: bool) -> list[dict]:
+        return [dict(s) for s in PER_LAYER_GRID]
+
+    def fit_predict(self, setting: dict, X_train, y_train, X_eval, seed: int) -> FitResult:
+        if int(setting["n_layers"]) != len(self.layer_inputs):
+            raise ValueError(f"fldcrf-pl: setting {setting} needs {len(self.layer_inputs)} "
+                             "layers")
+        self.estimator_kwargs = {**self.estimator_kwargs, "layer_inputs": self.layer_inputs}
+        return super().fit_predict(setting, X_train, y_train, X_eval, seed)
+
+
+class PriorCorrectedFamily:
+    """``family``'s fits, each probability divided by its class's share of the training
+    frames and renormalised (the decision of balanced class priors)."""
+
+    def __init__(self, family) -> None:
+        self.family = family
+        self.name = "fldcrf-bal"
+
+    def settings(self, quick: bool) -> list[dict]:
+        return self.family.settings(quick)
+
+    def prepare(self) -> None:
+        fn = getattr(self.family, "prepare", None)
+        if fn is not None:
+            fn()
+
+    def fit_predict(self, setting: dict, X_train, y_train, X_eval, seed: int) -> FitResult:
+        r = self.family.fit_predict(setting, X_train, y_train, X_eval, seed)
+        y = np.concatenate([np.asarray(v) for v in y_train])
+        share = np.array([max(float(np.mean(y == c)), 1e-9) for c in r.classes])
+        proba = {}
+        for v, ps in r.proba.items():
+            qs = [np.asarray(p, float) / share for p in ps]
+            proba[v] = [q / q.sum(axis=1, keepdims=True) for q in qs]
+        return FitResult(proba, r.train_seconds, r.infer_seconds_per_frame, r.classes,
+                         r.info)
+
+
+def family_of(model: str, cfg: ExperimentConfig, feature_set: str | None = None,
+              columns: list[str] | None = None):
+    """The model family of ``model`` with the experiment's options (``feature_set`` and
+    ``columns`` for "fldcrf-pl"'s layer split)."""
+    if model in ("fldcrf", "fldcrf-bal"):
         return get_family("fldcrf", sigma2=fldcrf_sigma2(cfg))
+    if model == "fldcrf-pl":
+        if feature_set is None or columns is None:
+            raise ValueError("fldcrf-pl needs the feature set and its columns")
+        return PerLayerFLDCRFFamily(pedestrian_traffic_split(feature_set, columns),
+                                    sigma2=fldcrf_sigma2(cfg))
     return get_family(model)
 
 
@@ -215,13 +306,16 @@ def run_system(records: list[SceneRecord], model: str, feature_set: str,
             entry, scored, run = cached
             logger.info("%s: reused %s", name, record_path(out, name))
             return SystemRun(name, model, feature_set, entry, scored, run, reused=True)
-    family = family_of(model, cfg)
+    family = family_of(model, cfg, feature_set, cols)
     before = None
     if cfg.n_inner > 0 and cfg.cache_fits:  # a long run cut short then resumes per fit
         from pystanfldcrf.toolchain import cache_dir
 
         family = CachedFamily(family, cfg.fit_cache or cache_dir() / "fits")
         before = family.stored()
+    stored = family
+    if model == "fldcrf-bal":  # the same fits as "fldcrf", then the corrected decision
+        family = PriorCorrectedFamily(family)
     result = run_nested_cv(family, data, n_outer=cfg.n_outer, n_inner=cfg.n_inner,
                            quick=cfg.quick, jobs=cfg.jobs, seed=cfg.seed, settings=grid,
                            progress=progress, score_window=NTU_MT_WINDOW)
@@ -232,7 +326,7 @@ def run_system(records: list[SceneRecord], model: str, feature_set: str,
     run = {"command": command, "jobs": cfg.jobs,
            "date_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())}
     if before is not None:  # fits found in the fit cache took the time to read them only
-        run["fits_from_cache"] = max(0, result.n_fits - len(family.stored() - before))
+        run["fits_from_cache"] = max(0, result.n_fits - len(stored.stored() - before))
     save_record(out, name, key, entry, result.scored, run)
     return SystemRun(name, model, feature_set, entry, result.scored, run)
 

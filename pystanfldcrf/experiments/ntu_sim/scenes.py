@@ -50,6 +50,7 @@ import pandas as pd
 from pystanfldcrf.features import GAP_FILLS, Camera, track_features
 from pystanfldcrf.features.context import APPROACHING_COLUMNS, VEHICLE_COLUMNS
 from pystanfldcrf.simulator import CAMERA_NAMES, RoadLayout, Scene, SimulationConfig, simulate_scene
+from pystanfldcrf.simulator.behaviour import crossing_margin
 
 from .context import (
     FIRST_FLOW,
@@ -59,6 +60,7 @@ from .context import (
     merged_vehicle_context,
     time_to_arrival,
 )
+from .kerb import pedestrian_traffic_features
 
 logger = logging.getLogger(__name__)
 
@@ -187,6 +189,10 @@ def scene_features(scene: Scene, construction: FeatureConstruction | None = None
                                    time_to_arrival(per_camera)])
     for j, c in enumerate(APPROACHING_COLUMNS):
         table[c] = approaching[:, j]
+    ped = pedestrian_traffic_features(per_camera[PEDESTRIAN_CAMERA].ped, cam, view.road_mask,
+                                      scene.fps, per_camera)
+    for c in ped.columns:
+        table[c] = ped[c].to_numpy()
     for name, obs in zip(_names(len(scene.views)), per_camera, strict=True):
         single = merged_vehicle_context([obs], with_flow=False)
         for j, c in enumerate(camera_columns(name)):
@@ -222,6 +228,10 @@ class SceneRecord:
     true_approaching: np.ndarray | None = None
     #: the scene frame the sequence starts at (camera A's first detection, or 0)
     first_frame: int = 0
+    #: (T, 2) the pedestrian's true time to the kerb walking on (s) and the true smallest
+    #: safety margin of the behaviour rule if they decided now (s, clipped to [-10, 10]):
+    #: diagnostic ceilings (:func:`true_kerb_margin`), never model inputs
+    true_kerb_margin: np.ndarray | None = None
 
     @property
     def sid(self) -> str:
@@ -257,7 +267,22 @@ def scene_record(scene: Scene, construction: FeatureConstruction | None = None
     return SceneRecord(scene.kind, scene.seed, seq.n_frames, seq.event_frame, table,
                        truth.attempts, float(seq.views[PEDESTRIAN_CAMERA].ped_observed.mean()),
                        truth.margin, truth.decision_frame, lane, visible,
-                       true_approaching_context(seq), start)
+                       true_approaching_context(seq), start, true_kerb_margin(seq))
+
+
+def true_kerb_margin(scene: Scene, layout: RoadLayout | None = None) -> np.ndarray:
+    """(T, 2) from the simulator's state (diagnostics only): the pedestrian's time to the
+    kerb at their walking speed (0 on the road) and the smallest safety margin of
+    :func:`pystanfldcrf.simulator.behaviour.crossing_margin` were they to decide at that
+    frame (clipped to [-10, 10] s; 10 without a vehicle that counts)."""
+    layout = layout or RoadLayout()
+    truth = scene.truth
+    dist = np.maximum(-truth.ped_xy[:, 1], 0.0)
+    ttk = np.clip(dist / truth.walk_speed, 0.0, 10.0)
+    margin = np.array([crossing_margin(truth.traffic, layout, float(t), float(t + k),
+                                       truth.walk_speed) for t, k in zip(truth.t, ttk,
+                                                                         strict=True)])
+    return np.column_stack([ttk, np.clip(margin, -10.0, 10.0)])
 
 
 def true_approaching_context(scene: Scene, layout: RoadLayout | None = None) -> np.ndarray:
