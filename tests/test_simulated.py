@@ -245,9 +245,18 @@ def test_quick_demo_end_to_end(tmp_path, capsys):
     assert "one fixed FLDCRF setting" in printed and f"report: {out}/README.md" in printed
     res = json.loads((out / "results.json").read_text())
     assert res["counts"] == {"crossing": 6, "stopping": 6}
-    assert list(res["systems"]) == ["FLDCRF-mtn", "FLDCRF-mtn+spa", "FLDCRF-mtn+spa+veh"]
+    from pystanfldcrf.evaluation import system_name
+    from pystanfldcrf.experiments.ntu_sim.experiment import CHOSEN_SYSTEM
+    from pystanfldcrf.features import feature_columns
+
+    chosen = system_name(*CHOSEN_SYSTEM)
+    assert list(res["systems"]) == ["FLDCRF-mtn", "FLDCRF-mtn+spa", "FLDCRF-mtn+spa+veh",
+                                    chosen]
     n_features = {name: e["n_features"] for name, e in res["systems"].items()}
-    assert n_features == {"FLDCRF-mtn": 27, "FLDCRF-mtn+spa": 30, "FLDCRF-mtn+spa+veh": 34}
+    assert n_features == {"FLDCRF-mtn": 27, "FLDCRF-mtn+spa": 30, "FLDCRF-mtn+spa+veh": 34,
+                          chosen: len(feature_columns(CHOSEN_SYSTEM[1],
+                                                      res["systems"][chosen]
+                                                      ["feature_columns"]))}
     for name, entry in res["systems"].items():
         assert set(entry["windows"]) == set(GROUPS)
         for group, row in entry["windows"].items():
@@ -257,15 +266,28 @@ def test_quick_demo_end_to_end(tmp_path, capsys):
         assert entry["train_seconds"] > 0 and entry["infer_us_per_frame"] > 0
         # single-setting mode: one refit per outer fold, no inner fits
         assert entry["n_fits"] == 2 and len(entry["folds"]) == 2
-        assert res["protocol"]["analysis"]["systems"][name]["stopping_lead"]["n"] == 6
+        assert res["analysis"]["systems"][name]["stopping_lead"]["n"] == 6
     # a working pipeline gets the frames after the event mostly right (a broken one, e.g.
     # with swapped labels or misaligned events, would not)
     assert res["systems"]["FLDCRF-mtn"]["windows"]["overall"]["0-(-1)"] >= 70.0
     for name in ("camera_plan.png", "camera_views.png", "stopping_curves.png",
                  "crossing_overall_curves.png", "sequences_FLDCRF-mtn_spa_veh.png",
-                 "README.md", "systems/FLDCRF-mtn.json"):
+                 "README.md", "systems/FLDCRF-mtn.json", "scenes_still.png"):
         assert (out / name).stat().st_size > 0
+    # the animation: one frame per FRAME_STEP frames of the longer of its two scenes
+    from PIL import Image
+
+    from pystanfldcrf.experiments.ntu_sim.animation import FRAME_STEP
+
+    anim = res["protocol"]["animation"]
+    assert anim["systems"] == ["FLDCRF-mtn+spa", chosen]
+    assert anim["scenes"] == ["stopping-0", "crossing-0"]
+    with Image.open(out / "scenes.gif") as gif:
+        longest = max(res["protocol"]["sequence_frames"]["max"], 1)
+        assert 1 < gif.n_frames <= -(-longest // FRAME_STEP)
     report = (out / "README.md").read_text()
+    assert report.index("## At a glance") < report.index("## Set-up")
+    assert "scenes_still.png" in report and "protocols differ" in report
     assert "FLDCRF-mtn+spa+veh vs FLDCRF-mtn+spa" in report
     assert "| camera | position" in report and "critical gap ~ N(1.5, 0.6)" in report
     # the report states the online construction it was made with
@@ -295,7 +317,7 @@ def test_quick_full_protocol_selects_by_mt_and_resumes(tmp_path, capsys):
     capsys.readouterr()
     assert main(args + ["--resume"]) == 0
     printed = capsys.readouterr().out
-    assert printed.count("[reused]") == 4
+    assert printed.count("[reused]") == len(first["systems"]) >= 4
     again = json.loads((out / "results.json").read_text())
     assert again["systems"] == first["systems"]
     assert "Systems reused from earlier runs" in (out / "README.md").read_text()

@@ -36,8 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="reduced size (6 + 6 scenes, 2 folds, FLDCRF 1/1): every stage runs")
     p.add_argument("--full", action="store_true",
                    help="the paper's NTU protocol: nested 5x4 CV over the grid 1/1..1/6, "
-                        "2/1..2/3 by mt, FLDCRF-(mtn), -(mtn+spa), -(mtn+spa+veh), "
-                        "-(mtn+spa+vta) and LSTM-(mtn+spa+veh) (about an hour)")
+                        "2/1..2/3 by mt, the paper's FLDCRF systems, the round's variants "
+                        "and two LSTMs (about an hour; the fit cache makes reruns quick)")
     p.add_argument("--models", default=None,
                    help="with --full: comma-separated model families (default fldcrf,lstm)")
     p.add_argument("--resume", action="store_true",
@@ -86,8 +86,9 @@ def run(args) -> int:
         return 2
     if args.full and args.quick:
         cfg = ExperimentConfig.quick_config(args.seed, args.jobs, mode="full")
-        cfg.n_inner, cfg.settings = 2, {"fldcrf": [{"n_layers": 1, "n_states": 1},
-                                                   {"n_layers": 1, "n_states": 2}]}
+        grid = [{"n_layers": 1, "n_states": 1}, {"n_layers": 1, "n_states": 2}]
+        cfg.n_inner, cfg.settings = 2, {"fldcrf": grid, "fldcrf-bal": grid,
+                                        "fldcrf-pl": [{"n_layers": 2, "n_states": 1}]}
     elif args.full:
         cfg = ExperimentConfig.full(args.seed, args.jobs)
     elif args.quick:
@@ -99,7 +100,7 @@ def run(args) -> int:
             print("error: --models needs --full", file=sys.stderr)
             return 2
         models = [m.strip() for m in args.models.split(",") if m.strip()]
-        cfg.systems = tuple(s for s in NTU_SYSTEMS if s[0] in models)
+        cfg.systems = tuple(s for s in NTU_SYSTEMS if s[0].split("-")[0] in models)
         if not cfg.systems:
             print(f"error: --models {args.models!r} names none of fldcrf, lstm",
                   file=sys.stderr)
@@ -153,6 +154,17 @@ def run(args) -> int:
         if c["mean_s"] is not None:
             print(f"{key}: stopping predicted {c['mean_s']:+.2f} s earlier on average "
                   f"(95% CI {c['ci95_s'][0]:+.2f} .. {c['ci95_s'][1]:+.2f} s)")
+    head = payload["protocol"].get("headline", {})
+    gain = analysis["comparisons_stopping_lead"].get(f"{head.get('chosen')} vs "
+                                                     f"{head.get('base')}")
+    if gain and gain["mean_s"] is not None:
+        lo, hi = gain["ci95_s"]
+        print(f"\nvehicle-context gain of {head['chosen']} over {head['base']}: "
+              f"{gain['mean_s']:+.2f} s (95% CI {lo:+.2f} .. {hi:+.2f} s, "
+              f"{'above 0' if lo > 0 else 'includes 0' if hi >= 0 else 'below 0'})")
+    anim = payload["protocol"].get("animation")
+    if anim:
+        print(f"animation: {out}/{anim['file']} (still: {out}/{anim['still']})")
     wall = payload["protocol"]["wall_seconds"]
     print(f"\nreport: {out}/README.md (with results.json and figures; {wall / 60:.1f} min)")
     return 0

@@ -37,6 +37,25 @@ KEY_COMPARISON = "FLDCRF-mtn+spa+veh vs FLDCRF-mtn+spa"
 BEYOND_COMPARISON = "FLDCRF-mtn+spa+vta vs FLDCRF-mtn+spa"
 
 
+def lead_comparisons(names: list[str]) -> list[tuple[str, str]]:
+    """(base, other) pairs compared for the systems ``names``: LEAD_COMPARISONS, then every
+    further FLDCRF system against FLDCRF-mtn+spa, and every LSTM-X against FLDCRF-X (and
+    against LSTM-mtn+spa+veh)."""
+    pairs = [p for p in LEAD_COMPARISONS if p[0] in names and p[1] in names]
+    base = "FLDCRF-mtn+spa"
+    for n in names:
+        if n.startswith("FLDCRF") and n != base and (base, n) not in pairs and base in names \
+                and n not in ("FLDCRF-mtn",):
+            pairs.append((base, n))
+    for n in names:
+        if n.startswith("LSTM-") and n != "LSTM-mtn+spa+veh":
+            twin = "FLDCRF-" + n[len("LSTM-"):]
+            for b, o in ((n, twin), ("LSTM-mtn+spa+veh", n)):
+                if b in names and o in names and (b, o) not in pairs:
+                    pairs.append((b, o))
+    return pairs
+
+
 def positive_context_ids(records: list[SceneRecord], fps: float = 15.0) -> list[str]:
     """Stopping sequences with positive vehicle context (see POSITIVE_CONTEXT_FRACTION)."""
     out = []
@@ -100,8 +119,10 @@ def _layers(key: str) -> int | None:
         return None
 
 
-def analyse(records: list[SceneRecord], runs: dict[str, SystemRun], seed: int = 0) -> dict:
-    """Per-system statistics, paired comparisons and subsets (see the report)."""
+def analyse(records: list[SceneRecord], runs: dict[str, SystemRun], seed: int = 0,
+            chosen: str | None = None) -> dict:
+    """Per-system statistics, paired comparisons and subsets (see the report); ``chosen``:
+    the system whose window differences are bootstrapped beside the paper's."""
     positive = positive_context_ids(records)
     tables = {name: aligned_table(run.scored) for name, run in runs.items()}
     systems, leads = {}, {}
@@ -126,9 +147,7 @@ def analyse(records: list[SceneRecord], runs: dict[str, SystemRun], seed: int = 
         systems[name] = s
     comparisons, comparisons_pos, by_visibility = {}, {}, {}
     lanes = {r.sid: r.critical_lane for r in records if r.kind == "stopping"}
-    for base, other in LEAD_COMPARISONS:
-        if base not in leads or other not in leads:
-            continue
+    for base, other in lead_comparisons(list(runs)):
         key = f"{other} vs {base}"
         comparisons[key] = paired_advance(leads[base], leads[other], seed)
         comparisons_pos[key] = paired_advance(leads[base].reindex(positive),
@@ -141,9 +160,11 @@ def analyse(records: list[SceneRecord], runs: dict[str, SystemRun], seed: int = 
                 ("stopped for a far-lane vehicle (camera A's side)",
                  [k for k, v in lanes.items() if v == 1]))}
     windows = {}
-    for base, other in (("LSTM-mtn+spa+veh", "FLDCRF-mtn+spa+veh"),
-                        ("FLDCRF-mtn+spa", "FLDCRF-mtn+spa+veh"),
-                        ("FLDCRF-mtn+spa", "FLDCRF-mtn+spa+vta")):
+    window_pairs = [("LSTM-mtn+spa+veh", "FLDCRF-mtn+spa+veh"),
+                    ("FLDCRF-mtn+spa", "FLDCRF-mtn+spa+veh")]
+    window_pairs += [(b, o) for b, o in lead_comparisons(list(runs))
+                     if o == chosen or b == chosen] if chosen else []
+    for base, other in dict.fromkeys(window_pairs):
         if base in runs and other in runs:
             windows[f"{other} vs {base}"] = {
                 w: {k: vars(d) for k, d in paired_bootstrap(runs[other].scored,
@@ -158,5 +179,6 @@ def analyse(records: list[SceneRecord], runs: dict[str, SystemRun], seed: int = 
 
 
 __all__ = ["ACCURACY_LEVEL", "BEYOND_COMPARISON", "KEY_COMPARISON", "LEAD_COMPARISONS",
+           "lead_comparisons",
            "POSITIVE_CONTEXT_FRACTION", "analyse", "pooled_curve", "positive_context_ids",
            "selection_summary"]

@@ -59,7 +59,7 @@ from pystanfldcrf.simulator import CameraView, road_direction
 #: depth-line model of the vehicle context: "projective" (exact for a pinhole camera over
 #: a flat road, from the same three calibrated lines; beyond the paper) or "exponential"
 #: (the paper's model, which places vehicles 10-20 % too near between the lines at 40 and
-#: 80 m and beyond 80 m hardly at all: reports/simulated/diagnostics.md)
+#: 80 m and beyond 80 m hardly at all: reports/simulated/studies/diagnostics.md)
 DEPTH_MODEL = "projective"
 #: how the pedestrian's missed / occluded boxes are filled (``smooth_track(gap_fill=)``):
 #: "predict" (online: the Kalman filter's constant-velocity prediction for at most 15

@@ -54,19 +54,30 @@ from .scenes import FeatureConstruction, SceneRecord
 
 logger = logging.getLogger(__name__)
 
-#: the paper's NTU systems and, beyond the paper, FLDCRF-mtn+spa+vta (the context of
-#: approaching vehicles with their time to arrival, chosen on the inner cross-validation:
-#: reports/simulated/diagnostics.md), in report order
-NTU_SYSTEMS: tuple[tuple[str, str], ...] = (
-    ("fldcrf", "mtn"), ("fldcrf", "mtn+spa"), ("fldcrf", "mtn+spa+veh"),
-    ("fldcrf", "mtn+spa+vta"), ("lstm", "mtn+spa+veh"))
-#: the paper's three FLDCRF systems (the demo's)
+#: the paper's three FLDCRF systems (the demo's first three)
 PAPER_FLDCRF_SYSTEMS: tuple[tuple[str, str], ...] = (
     ("fldcrf", "mtn"), ("fldcrf", "mtn+spa"), ("fldcrf", "mtn+spa+veh"))
+#: beyond the paper, the one round of FLDCRF variants (pre-registered in
+#: reports/simulated/studies/fldcrf_gap.md, chosen there by the inner-validation mt);
+#: FLDCRF-mtn+spa+vta was chosen before (reports/simulated/studies/diagnostics.md)
+ROUND_SYSTEMS: tuple[tuple[str, str], ...] = (
+    ("fldcrf", "mtn+spa+vta"), ("fldcrf", "mtn+spa+vta+krb"),
+    ("fldcrf", "mtn+spa+vta+krb+mrg"), ("fldcrf", "mtn+spa+vta+krb+mrg+int"),
+    ("fldcrf-bal", "mtn+spa+vta+krb+mrg+int"), ("fldcrf-pl", "mtn+spa+vta+krb+mrg+int"))
+#: the round's chosen design (by its rule) and, for the demo, its fixed setting: the
+#: setting its inner folds selected most often in the full protocol
+CHOSEN_SYSTEM: tuple[str, str] = ("fldcrf", "mtn+spa+vta+krb+mrg+int")
+CHOSEN_SETTING: dict = {"n_layers": 1, "n_states": 5}
+#: the NTU systems in report order: the paper's, the round's, the LSTM on the paper's and
+#: on the chosen inputs
+NTU_SYSTEMS: tuple[tuple[str, str], ...] = (
+    PAPER_FLDCRF_SYSTEMS + ROUND_SYSTEMS
+    + (("lstm", "mtn+spa+veh"), ("lstm", CHOSEN_SYSTEM[1])))
+#: the demo's systems: the paper's three FLDCRFs and the chosen design, one fixed setting
+DEMO_SYSTEMS: tuple[tuple[str, str], ...] = PAPER_FLDCRF_SYSTEMS + (CHOSEN_SYSTEM,)
 #: prior variance of the FLDCRF transition weights on the simulated set (the other groups
 #: keep ``sigma2``), chosen before the full run on the inner cross-validation by the
-#: paper's selection metric (pystanfldcrf.experiments.ntu_sim.studies.diagnostics,
-#: reports/simulated/diagnostics.md):
+#: paper's selection metric (reports/simulated/studies/diagnostics.md):
 #: with 1.0 the learned transitions are so sticky that the filter turns to not-crossing late
 SIM_TRANSITION_SIGMA2 = 0.1
 #: window groups of the NTU-style results
@@ -74,9 +85,8 @@ GROUPS: dict[str, tuple[str, ...]] = {"crossing": ("crossing",), "stopping": ("s
                                       "overall": ("crossing", "stopping")}
 #: the paper's NTU selection window for mt: from 2 s before to 0.5 s after the event
 NTU_MT_WINDOW: tuple[float, float] = (2.0, -0.5)
-#: the demo's fixed FLDCRF setting (chosen before any run of the two-camera set-up: the
-#: one-camera demo's setting, kept)
-DEMO_SETTING: dict = {"n_layers": 1, "n_states": 2}
+#: the demo's fixed FLDCRF setting: the chosen design's (every demo system uses it)
+DEMO_SETTING: dict = CHOSEN_SETTING
 
 
 @dataclass
@@ -114,15 +124,18 @@ class ExperimentConfig:
 
     @classmethod
     def demo(cls, seed: int = 0, jobs: int = 2) -> ExperimentConfig:
-        return cls(seed=seed, jobs=jobs, systems=PAPER_FLDCRF_SYSTEMS,
-                   settings={"fldcrf": [dict(DEMO_SETTING)]}, n_inner=0, mode="demo")
+        return cls(seed=seed, jobs=jobs, systems=DEMO_SYSTEMS,
+                   settings={m: [dict(DEMO_SETTING)] for m in ("fldcrf", *FLDCRF_VARIANTS)},
+                   n_inner=0, mode="demo")
 
     @classmethod
     def quick_config(cls, seed: int = 0, jobs: int = 1, mode: str = "demo"
                      ) -> ExperimentConfig:
         """A reduced run through every stage (tests, CI): 6 + 6 scenes, 2 folds."""
-        return cls(seed=seed, n_crossing=6, n_stopping=6, systems=PAPER_FLDCRF_SYSTEMS,
-                   settings={"fldcrf": [{"n_layers": 1, "n_states": 1}]}, n_outer=2,
+        return cls(seed=seed, n_crossing=6, n_stopping=6, systems=DEMO_SYSTEMS,
+                   settings={m: [{"n_layers": 1, "n_states": 1}]
+                             for m in ("fldcrf", "fldcrf-bal")}
+                   | {"fldcrf-pl": [{"n_layers": 2, "n_states": 1}]}, n_outer=2,
                    n_inner=0, jobs=jobs, quick=True, mode=mode)
 
     def grid(self, model: str) -> list[dict]:
@@ -335,8 +348,8 @@ def run_order(systems: tuple[tuple[str, str], ...]) -> list[tuple[str, str]]:
     """The order systems are run in: the two FLDCRFs the paper's vehicle-context claim
     compares first, then the LSTM on the same features, then the rest, so that a run cut
     short has the comparisons that matter most."""
-    first = [("fldcrf", "mtn+spa+veh"), ("fldcrf", "mtn+spa"), ("fldcrf", "mtn+spa+vta"),
-             ("lstm", "mtn+spa+veh")]
+    first = [("fldcrf", "mtn+spa+veh"), ("fldcrf", "mtn+spa"), CHOSEN_SYSTEM,
+             ("lstm", "mtn+spa+veh"), ("lstm", CHOSEN_SYSTEM[1])]
     return [s for s in first if s in systems] + [s for s in systems if s not in first]
 
 
@@ -347,7 +360,9 @@ def simulation_parameters(sim: SimulationConfig) -> dict:
     return d
 
 
-__all__ = ["DEMO_SETTING", "GROUPS", "NTU_MT_WINDOW", "NTU_SYSTEMS", "PAPER_FLDCRF_SYSTEMS",
-           "SIM_TRANSITION_SIGMA2", "ExperimentConfig", "SystemRun", "compile_fldcrf",
-           "ntu_cv_data", "data_hash", "family_of", "fldcrf_sigma2", "run_order", "run_system",
+__all__ = ["CHOSEN_SETTING", "CHOSEN_SYSTEM", "DEMO_SETTING", "DEMO_SYSTEMS", "ExperimentConfig",
+           "FLDCRF_VARIANTS", "GROUPS", "NTU_MT_WINDOW", "NTU_SYSTEMS", "PAPER_FLDCRF_SYSTEMS",
+           "PerLayerFLDCRFFamily", "PriorCorrectedFamily", "ROUND_SYSTEMS",
+           "SIM_TRANSITION_SIGMA2", "SystemRun", "compile_fldcrf", "data_hash",
+           "family_of", "fldcrf_sigma2", "ntu_cv_data", "run_order", "run_system",
            "simulation_parameters"]

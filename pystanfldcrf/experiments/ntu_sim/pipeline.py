@@ -19,12 +19,14 @@ from typing import Any
 import numpy as np
 
 from pystanfldcrf import atomic
-from pystanfldcrf.evaluation import write_results
+from pystanfldcrf.evaluation.results import results_payload, write_json_atomic
 from pystanfldcrf.simulator import SimulationConfig
 
 from . import figures
 from .analysis import analyse
+from .animation import write_scenes_animation, write_scenes_still
 from .experiment import (
+    CHOSEN_SYSTEM,
     ExperimentConfig,
     SystemRun,
     compile_fldcrf,
@@ -80,20 +82,48 @@ def run_experiment(cfg: ExperimentConfig, out_dir: str | os.PathLike, *,
             on_system(run)
         payload = write_ntu_report(out, cfg, sim, records, runs, probe, t_sim, t_compile,
                                time.perf_counter() - t0, command)
+    pair = animation_systems(cfg)
+    if pair is not None and all(n in runs for n in pair):
+        t1 = time.perf_counter()
+        write_scenes_animation(out / ANIMATION_NAME, records, runs, pair, sim)
+        write_scenes_still(out / STILL_NAME, records, runs, pair, sim)
+        logger.info("animation written in %.1f s", time.perf_counter() - t1)
+        payload = write_ntu_report(out, cfg, sim, records, runs, probe, t_sim, t_compile,
+                               time.perf_counter() - t0, command, animation=pair)
     logger.info("simulated experiment done in %.1f s", time.perf_counter() - t0)
     return payload
 
 
+#: the demo's animation and its still (in the output folder)
+ANIMATION_NAME = "scenes.gif"
+STILL_NAME = "scenes_still.png"
+
+
+def animation_systems(cfg: ExperimentConfig) -> tuple[str, str] | None:
+    """(without, with vehicle context) of the demo's animation: FLDCRF-mtn+spa and the last
+    FLDCRF system of the demo (its chosen design); None outside the demo."""
+    from pystanfldcrf.evaluation import system_name
+
+    if cfg.mode != "demo":
+        return None
+    names = [system_name(m, f) for m, f in cfg.systems]
+    if "FLDCRF-mtn+spa" not in names or names[-1] == "FLDCRF-mtn+spa":
+        return None
+    return "FLDCRF-mtn+spa", names[-1]
+
+
 def write_ntu_report(out: Path, cfg: ExperimentConfig, sim: SimulationConfig,
                  records: list[SceneRecord], runs: dict[str, SystemRun], probe: dict,
-                 t_sim: float, t_compile: float, wall: float, command: str) -> dict:
+                 t_sim: float, t_compile: float, wall: float, command: str,
+                 animation: tuple[str, str] | None = None) -> dict:
     """results.json, figures and README.md of the systems run so far (report order)."""
     from pystanfldcrf.evaluation import system_name
 
     order = [system_name(m, f) for m, f in cfg.systems]
     runs = {n: runs[n] for n in order if n in runs}
     systems = {n: r.entry for n, r in runs.items()}
-    analysis = analyse(records, runs, cfg.seed)
+    chosen = system_name(*CHOSEN_SYSTEM)
+    analysis = analyse(records, runs, cfg.seed, chosen if chosen in runs else None)
     counts = {"crossing": cfg.n_crossing, "stopping": cfg.n_stopping}
     grids = {}
     for model, _ in cfg.systems:
@@ -106,6 +136,9 @@ def write_ntu_report(out: Path, cfg: ExperimentConfig, sim: SimulationConfig,
         "pred_ahead_frames": cfg.pred_ahead, "sigma2": cfg.sigma2,
         "transition_sigma2": cfg.transition_sigma2,
         "selection": "mt over [2, -0.5] s" if cfg.n_inner else "none (one fixed setting)",
+        "headline": {"faithful": "FLDCRF-mtn+spa+veh", "base": "FLDCRF-mtn+spa",
+                     "chosen": chosen, "lstm": "LSTM-mtn+spa+veh",
+                     "lstm_same": system_name("lstm", CHOSEN_SYSTEM[1])},
         "systems_planned": order,
         "system_runs": {n: dict(r.run, reused=r.reused) for n, r in runs.items()},
         "feature_construction": dict(asdict(cfg.features), online=cfg.features.online),
@@ -137,9 +170,16 @@ def write_ntu_report(out: Path, cfg: ExperimentConfig, sim: SimulationConfig,
                                 "FLDCRF-mtn+spa+veh")
         fig_names = figures.plot_sequence_panels(
             runs, lambda n: out / f"sequences_{n.replace('+', '_')}.png")
+    if animation is not None:
+        protocol["animation"] = {"file": ANIMATION_NAME, "still": STILL_NAME,
+                                 "systems": list(animation),
+                                 "scenes": [next(r.sid for r in records if r.kind == k)
+                                            for k in ("stopping", "crossing")]}
     payload = {"protocol": protocol, "counts": counts, "systems": systems,
                "analysis": analysis, "sequence_figures": fig_names}
-    write_results(out / "results.json", dict(protocol, analysis=analysis), counts, systems)
+    results = results_payload(protocol, counts, systems)
+    results["analysis"] = analysis  # the report's statistics (lead times, gains, 70 % times)
+    write_json_atomic(out / "results.json", results)
     atomic.write_text(out / "README.md", report_markdown(payload))
     return payload
 

@@ -53,6 +53,109 @@ def _advance_text(c: dict) -> str:
             "(includes 0)")
 
 
+#: the paper's NTU figures shown beside ours (docs/paper-results.md)
+PAPER_NTU = {"lead": "FLDCRF ahead of LSTM", "gain": "about +0.5 s, \"significant\"",
+             "acc70": "0.9", "crossing": "close to 100", "mt": "1.4374 (LSTM 1.3508)"}
+#: the goal of issue 30 (stated before the round; reports/simulated/studies/fldcrf_gap.md)
+GOAL_GAIN_S = 0.3
+GOAL_ACC70_S = 0.9
+PAPER_RESULTS_LINK = "../../docs/paper-results.md"
+STUDY_LINK = "studies/fldcrf_gap.md"
+
+
+def _lead(a: dict, name: str) -> float | None:
+    s = a["systems"].get(name)
+    return None if s is None else s["stopping_lead"]["mean_s"]
+
+
+def at_a_glance(p: dict) -> list[str]:
+    """The report's opening: headline table beside the paper's figures, one figure, a few
+    sentences on the goal (at most 40 lines)."""
+    pr, a = p["protocol"], p["analysis"]
+    h = pr.get("headline", {})
+    demo = pr["mode"] == "demo"
+    names = [n for n in (h.get("faithful"), h.get("chosen"), h.get("lstm"),
+                         h.get("lstm_same")) if n in p["systems"]]
+    base = h.get("base", "FLDCRF-mtn+spa")
+    comps = a["comparisons_stopping_lead"]
+    lvl = int(ACCURACY_LEVEL)
+
+    def gain(n: str) -> str:
+        c = comps.get(f"{n} vs {base}")
+        return "-" if not c or c["mean_s"] is None else f"{c['mean_s']:+.2f} {_ci(c)}"
+
+    def cell(n: str, key: str) -> str:
+        s, e = a["systems"][n], p["systems"][n]
+        if key == "lead":
+            return fmt(s["stopping_lead"]["mean_s"], 2)
+        if key == "gain":
+            return gain(n)
+        if key == "acc70":
+            return fmt(s[f"accuracy_{lvl}_from_s_all"], 2)
+        if key == "mt":
+            return fmt(s["selection"].get("mean_best_inner_mt"), 4) if not demo else "-"
+        return fmt(e["windows"][key]["2-0"])
+
+    label = {h.get("faithful"): "paper's features", h.get("chosen"): "chosen, beyond the paper",
+             h.get("lstm"): "same as FLDCRF-msv", h.get("lstm_same"): "same as chosen"}
+    rows = [("mean stopping lead (s)", "lead", PAPER_NTU["lead"]),
+            (f"gain over {base} (s, 95 % CI)", "gain", PAPER_NTU["gain"]),
+            (f"{lvl} % stopping accuracy from (s before the stop)", "acc70", PAPER_NTU["acc70"]),
+            ("stopping accuracy, 2-0 s (%)", "stopping", "-"),
+            ("crossing accuracy, 2-0 s (%)", "crossing", PAPER_NTU["crossing"])]
+    if not demo:
+        rows.append(("mean inner-validation mt", "mt", PAPER_NTU["mt"]))
+    out = ["## At a glance", "",
+           f"| {p['counts']['stopping']} stopping + {p['counts']['crossing']} crossing "
+           "sequences | " + " | ".join(f"{n} ({label[n]})" for n in names)
+           + f" | paper (NTU, [figures]({PAPER_RESULTS_LINK})) |",
+           "|---|" + "---|" * (len(names) + 1)]
+    out += [f"| {r} | " + " | ".join(cell(n, k) for n in names) + f" | {ref} |"
+            for r, k, ref in rows]
+    out.append("")
+    out += (["![the demo's scenes: both cameras and FLDCRF's online P(stop)](scenes_still.png)",
+             "", f"Animated: [scenes.gif](scenes.gif) (one stopping, one crossing scene; "
+             f"P(stop) of {' and '.join(pr['animation']['systems'])}).", ""]
+            if demo and pr.get("animation") else
+            ["![stopping: mean P(stop) and accuracy vs time](stopping_curves.png)", ""])
+    chosen, lstm_same = h.get("chosen"), h.get("lstm_same")
+    if chosen in p["systems"]:
+        c = comps.get(f"{chosen} vs {base}")
+        l_c, l_l = _lead(a, chosen), _lead(a, lstm_same)
+        acc = a["systems"][chosen][f"accuracy_{lvl}_from_s_all"]
+        met_gain = bool(c and c["mean_s"] is not None and c["mean_s"] >= GOAL_GAIN_S
+                        and c["ci95_s"][0] > 0)
+        goal = [f"the chosen {chosen}'s vehicle-context gain over {base} is {gain(chosen)} s "
+                f"({'meets' if met_gain else 'misses'} the goal of >= {GOAL_GAIN_S} s with "
+                "the CI above 0)",
+                f"its {lvl} % stopping accuracy holds from {fmt(acc, 2)} s before the stop "
+                f"({'meets' if acc is not None and acc >= GOAL_ACC70_S else 'misses'} the "
+                f"goal of >= {GOAL_ACC70_S} s; the paper: about 0.9 s)"]
+        if l_l is not None and l_c is not None:
+            d = comps.get(f"{chosen} vs {lstm_same}")
+            goal.insert(0, f"its mean stopping lead is {l_c:.2f} s against {l_l:.2f} s of "
+                        f"{lstm_same} on the same inputs"
+                        + (f" (paired difference {d['mean_s']:+.2f} s, CI {_ci(d)})"
+                           if d and d["mean_s"] is not None else "")
+                        + f" ({'meets' if l_c >= l_l else 'misses'} the goal FLDCRF >= LSTM)")
+        out.append("On these simulated scenes " + "; ".join(goal) + ".")
+    out.append("")
+    if demo:
+        out.append(f"The demo runs every system with one fixed setting (the chosen design's, "
+                   f"{pr['grids']['fldcrf'][0]['n_layers']}/"
+                   f"{pr['grids']['fldcrf'][0]['n_states']}) in {pr['n_outer']}-fold CV, "
+                   "nothing selected; `pystanfldcrf demo --full` "
+                   "([reports/simulated](../simulated/README.md)) runs the paper's nested "
+                   "protocol on the same scenes. The protocols differ, so do their figures "
+                   "(and a gain can hold in one and not the other).")
+    else:
+        out.append(f"Why FLDCRF trailed the LSTM and how the design was chosen (diagnosis "
+                   f"with measured shares, the pre-registered round): [{STUDY_LINK}]"
+                   f"({STUDY_LINK}). The demo ([reports/demo](../demo/README.md)) runs the "
+                   "chosen design with one fixed setting, a different protocol.")
+    return out + [""]
+
+
 def verdict(p: dict) -> list[str]:
     """The done criterion of the issue: does vehicle context advance stopping?"""
     comps = p["analysis"]["comparisons_stopping_lead"]
@@ -138,8 +241,9 @@ def paper_lines(p: dict) -> list[str]:
         ]
     lines = ["## The paper's NTU statements beside ours", "",
              "msv = mtn+spa+veh, ms = mtn+spa; the paper's values from "
-             "`../shared/docs/paper-results.md` (NTU); never tuned to. Rows marked beyond "
-             "the paper: FLDCRF-mtn+spa+vta, a context the paper does not have.", "",
+             f"[docs/paper-results.md]({PAPER_RESULTS_LINK}) (NTU); never tuned to. Rows "
+             "marked beyond the paper: FLDCRF-mtn+spa+vta, a context the paper does not "
+             "have.", "",
              "| statement | paper (NTU) | here (simulated) |", "|---|---|---|"]
     lines += [f"| {a_} | {b} | {c} |" for a_, b, c in rows]
     return lines + [""]
@@ -153,10 +257,10 @@ def _beyond_lines() -> list[str]:
         "direction and speed of travel from each camera's detections linked into tracks "
         "(box overlap) and the slope of their depth-line positions over 8 frames. Chosen, "
         "with the transition prior below, before this run on the inner cross-validation "
-        "by a rule fixed in advance (`reports/simulated/diagnostics.md`, "
-        "`pystanfldcrf.experiments.ntu_sim.studies.diagnostics`): the paper's nearest vehicle is "
-        "one moving "
-        "towards the pedestrian in only about half of the frames before the event.",
+        "by a rule fixed in advance (`reports/simulated/studies/diagnostics.md`, "
+        "`pystanfldcrf.experiments.ntu_sim.studies.diagnostics`): the paper's nearest "
+        "vehicle is one moving towards the pedestrian in only about half of the frames "
+        "before the event.",
     ]
 
 
@@ -218,8 +322,7 @@ def setup_lines(p: dict) -> list[str]:
         "pedestrian and the near-lane traffic approaching from -x. Each lane's traffic "
         "comes from behind one camera and towards the other, so together they see every "
         "vehicle that matters for the decision (vehicles up to about 5 s away, i.e. 30-75 m at "
-        "6-15 m/s) while it is still far; the one-camera demo saw the near lane only over its "
-        "last ~15 m.", "",
+        "6-15 m/s) while it is still far.", "",
         "| camera | position (x, y, z) m | yaw (deg) | pitch (deg) | hfov (deg) | image |",
         "|---|---|---|---|---|---|", *cam_rows, "",
         "![plan of the crossing](camera_plan.png)", "",
@@ -245,10 +348,10 @@ def setup_lines(p: dict) -> list[str]:
         "camera's foot, fitted by the exact projective model of a pinhole camera over a flat road,"
         " `pystanfldcrf.features.ProjectiveDepthLines`, where the paper's exponential model placed"
         " vehicles 4-7 m off at 20-60 m and could not place those beyond about 80 m: "
-        "`reports/simulated/diagnostics.md`), its side (the pedestrian's left = -x, right = +x) "
-        "from that camera's calibrated direction, its speed proxy from Farneback optical flow in "
-        "its box; per side the nearest vehicle of either camera, approaching or already past (the "
-        "paper's definition).",
+        "`reports/simulated/studies/diagnostics.md`), its side (the pedestrian's left = -x, "
+        "right = +x) from that camera's calibrated direction, its speed proxy from Farneback "
+        "optical flow in its box; per side the nearest vehicle of either camera, approaching "
+        "or already past (the paper's definition).",
         f"- {construction_text(pr)}",
         *(_beyond_lines() if "FLDCRF-mtn+spa+vta" in pr["systems_planned"] else []),
         f"- Of the {crit['n']} stopping pedestrians, {crit['near_lane']['n']} stopped for a "
@@ -305,7 +408,7 @@ def protocol_lines(p: dict) -> list[str]:
             f"({pr['pred_ahead_frames'] / 15:.1f} s: stopping sequences are not-crossing from "
             "then on); " + cv + f"; FLDCRF prior variance sigma2 = {pr['sigma2']}"
             + (f", transition weights {pr['transition_sigma2']:g} (chosen on the inner "
-               "cross-validation before this run: `reports/simulated/diagnostics.md`)"
+               "cross-validation before this run: `reports/simulated/studies/diagnostics.md`)"
                if pr.get("transition_sigma2") is not None else "")
             + ". Every sequence is predicted "
             "online (filtered probabilities) by a model that never saw it. Systems: "
@@ -462,7 +565,7 @@ def probe_lines(p: dict) -> list[str]:
     lines += ["", "What the paper's four numbers cannot carry, whatever the cameras see: the "
               "direction of travel (ncl / ncr are the nearest vehicle on each side, "
               "approaching or already past: in the 2 s before the event it approaches in "
-              "about half of the frames, `reports/simulated/diagnostics.md`), the speed in "
+              "about half of the frames, `reports/simulated/studies/diagnostics.md`), the speed in "
               "m/s (the flow magnitude in pixels per frame falls with the distance: rank "
               "correlation with the distance about -0.9), the lane (a vehicle in the far "
               "lane matters later than one in the near lane) and the second-nearest "
@@ -517,7 +620,8 @@ def report_markdown(p: dict) -> str:
             f"Simulation + rendering + features: {pr['simulate_features_seconds']:.0f} s; Stan "
             f"compile (cached after the first run): {pr['stan_compile_seconds']:.0f} s; total "
             f"{pr['wall_seconds']:.0f} s.", ""]
-    return "\n".join([*head, *verdict(p), *paper_lines(p), *setup_lines(p),
+    return "\n".join([f"# {pr['title']}", "", *at_a_glance(p), *head[2:], *verdict(p),
+                      *paper_lines(p), *setup_lines(p),
                       *protocol_lines(p), *lead_lines(p), *curve_lines(p), *sequence_lines(p),
                       *selection_lines(p), *probe_lines(p), *tail])
 

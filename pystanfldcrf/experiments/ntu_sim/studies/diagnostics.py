@@ -2,7 +2,7 @@
 simulated NTU set? Perception against the simulator's truth, and an inner-CV choice.
 
 Run:  .venv/bin/python -m pystanfldcrf.experiments.ntu_sim.studies.diagnostics [--jobs N]
-          [--seed 0] [--out reports/simulated/diagnostics.md]
+          [--seed 0] [--out reports/simulated/studies/diagnostics.md]
 
 The scenes are those of `pystanfldcrf demo --full` (35 crossing + 35 stopping, seed 0).
 Not the protocol; three measurements:
@@ -489,7 +489,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-selection", action="store_true",
                     help="parts 1 and 2 only (no fitting)")
-    ap.add_argument("--out", default="reports/simulated/diagnostics.md")
+    ap.add_argument("--out", default="reports/simulated/studies/diagnostics.md")
     ap.add_argument("--scenes-cache", default=None,
                     help="pickle of the simulated scenes' diagnostics, reused when present "
                          "(development runs)")

@@ -31,12 +31,19 @@ import numpy as np
 import pandas as pd
 
 from pystanfldcrf import atomic
-from pystanfldcrf.evaluation import CVData, aligned_table, curves, lead_time, nested_folds
+from pystanfldcrf.evaluation import (
+    NOT_CROSSING,
+    CVData,
+    aligned_table,
+    curves,
+    lead_time,
+    nested_folds,
+)
 from pystanfldcrf.evaluation.labels import training_labels
 from pystanfldcrf.evaluation.metrics import ScoredSequences, mt_components, window_accuracy
 from pystanfldcrf.features import feature_columns
 
-from ..experiment import NTU_MT_WINDOW, ExperimentConfig, family_of
+from ..experiment import NTU_MT_WINDOW, ROUND_SYSTEMS, ExperimentConfig, family_of
 from ..kerb import interaction_basis
 from ..leads import NEVER_PREDICTED_S, stopping_lead_times
 from ..scenes import SceneRecord, scene_seeds, simulate_records
@@ -247,7 +254,7 @@ def inner_run(records: list[SceneRecord], model: str, inputs: str, labels: str, 
 
 def not_crossing_share(records: list[SceneRecord]) -> float:
     y = np.concatenate([labels_of(r, "pred_ahead") for r in records])
-    return float(np.mean(y == 1))
+    return float(np.mean(y == NOT_CROSSING))
 
 
 def diagnosis(records: list[SceneRecord], jobs: int, log) -> dict:
@@ -266,9 +273,10 @@ def diagnosis(records: list[SceneRecord], jobs: int, log) -> dict:
                                             "p90": float(np.percentile(decision_ahead, 90))}}
 
 
-def shares(runs: dict) -> dict:
-    """Lead gains of each intervention and their share of the FLDCRF-LSTM gap."""
-    lead = {k: v["argmax"]["lead_s"] for k, v in runs.items()}
+def shares(runs: dict, key: str = "lead_s") -> dict:
+    """Gains of each intervention in ``key`` (the inner mean stopping lead, or "mt") and
+    their share of the FLDCRF-LSTM gap in it."""
+    lead = {k: v["argmax"][key] for k, v in runs.items()}
     f, lstm = lead["FLDCRF, paper inputs (msv)"], lead["LSTM, paper inputs (msv)"]
     gap = lstm - f
     f_or = lead["FLDCRF, oracle inputs"]
@@ -280,9 +288,9 @@ def shares(runs: dict) -> dict:
         "label timing (decision labels, FLDCRF)":
             lead["FLDCRF, paper inputs, labels flipped at the decision"] - f,
         "class balance (prior correction, FLDCRF)":
-            runs["FLDCRF, paper inputs (msv)"]["balanced"]["lead_s"] - f,
+            runs["FLDCRF, paper inputs (msv)"]["balanced"][key] - f,
         "class balance (prior correction, LSTM)":
-            runs["LSTM, paper inputs (msv)"]["balanced"]["lead_s"] - lstm,
+            runs["LSTM, paper inputs (msv)"]["balanced"][key] - lstm,
         "LSTM minus FLDCRF at the oracle (the model's own)":
             lead["LSTM, oracle inputs"] - f_or,
     }
@@ -315,14 +323,35 @@ def diagnosis_md(d: dict) -> list[str]:
                    f"{a['variant']} | {b['lead_s']:.2f} / {b['mt']:.4f} / "
                    f"{_f(b['acc70_from_s'])} / {b['stopping_2_0']:.1f} / "
                    f"{b['crossing_2_0']:.1f} |")
-    s = d["shares"]
-    out += ["", f"**Shares of the gap.** LSTM minus FLDCRF inner mean stopping lead on the "
-            f"paper's inputs: {s['gap_s']:+.2f} s.", "",
-            "| cause (intervention) | lead gain (s) | share of the gap |", "|---|---|---|"]
+    s, m = d["shares"], shares(d["runs"], "mt")
+    out += ["", f"**Shares of the gap.** LSTM minus FLDCRF on the paper's inputs, inner "
+            f"validation: mean stopping lead {s['gap_s']:+.2f} s, mt {m['gap_s']:+.4f}. Each "
+            "intervention's gain on FLDCRF (on the LSTM where named) and its share of that "
+            "gap (a negative gap makes the lead shares meaningless: then read the mt "
+            "column).", "",
+            "| cause (intervention) | lead gain (s) | share of the lead gap | mt gain | share "
+            "of the mt gap |", "|---|---|---|---|---|"]
     for k, v in s["gain_s"].items():
-        sh = s["share_of_gap"][k]
-        out.append(f"| {k} | {v:+.2f} | {_f(None if sh is None else 100 * sh, '{:.0f} %')} |")
-    return out + [""]
+        sh, shm = s["share_of_gap"][k], m["share_of_gap"][k]
+        out.append(f"| {k} | {v:+.2f} | {_f(None if sh is None else 100 * sh, '{:.0f} %')} | "
+                   f"{m['gain_s'][k]:+.4f} | "
+                   f"{_f(None if shm is None else 100 * shm, '{:.0f} %')} |")
+    r = {k: v["argmax"] for k, v in d["runs"].items()}
+    f, lf = r["FLDCRF, paper inputs (msv)"], r["LSTM, paper inputs (msv)"]
+    fo, lo = r["FLDCRF, oracle inputs"], r["LSTM, oracle inputs"]
+    out += ["", "**What it finds.** "
+            f"(1) Perception: with the oracle inputs FLDCRF's inner mt goes from {f['mt']:.3f} "
+            f"to {fo['mt']:.3f} and its mean stopping lead from {f['lead_s']:.2f} to "
+            f"{fo['lead_s']:.2f} s (70 % stopping accuracy from {_f(f['acc70_from_s'])} to "
+            f"{_f(fo['acc70_from_s'])} s); the LSTM's mt from {lf['mt']:.3f} to "
+            f"{lo['mt']:.3f}, lead {lf['lead_s']:.2f} to {lo['lead_s']:.2f} s. "
+            f"(2) The model at the ceiling: LSTM minus FLDCRF {lo['lead_s'] - fo['lead_s']:+.2f}"
+            f" s lead, {lo['mt'] - fo['mt']:+.4f} mt. "
+            f"(3) Label timing: {s['gain_s']['label timing (decision labels, FLDCRF)']:+.2f} s"
+            f" lead. (4) Class balance (FLDCRF): "
+            f"{s['gain_s']['class balance (prior correction, FLDCRF)']:+.2f} s lead, "
+            f"{m['gain_s']['class balance (prior correction, FLDCRF)']:+.4f} mt.", ""]
+    return out
 
 
 def round_md(r: dict) -> list[str]:
@@ -364,10 +393,7 @@ def write_page(state: dict, path: Path = PAGE) -> None:
 
 # ----------------------------------------------------------------------------- round
 
-ROUND_VARIANTS: tuple[tuple[str, str], ...] = (
-    ("fldcrf", "mtn+spa+vta"), ("fldcrf", "mtn+spa+vta+krb"),
-    ("fldcrf", "mtn+spa+vta+krb+mrg"), ("fldcrf", "mtn+spa+vta+krb+mrg+int"),
-    ("fldcrf-bal", "mtn+spa+vta+krb+mrg+int"), ("fldcrf-pl", "mtn+spa+vta+krb+mrg+int"))
+ROUND_VARIANTS = ROUND_SYSTEMS
 
 
 def run_round(records: list[SceneRecord], jobs: int, log) -> dict:
