@@ -5,8 +5,9 @@ stopping and one crossing scene of the run, the first of each kind (not picked b
 results): per scene, both cameras' frames with the detected pedestrian (green) and
 vehicle boxes (red), and beside them the online (filtered) P(not-crossing) of two systems
 drawn up to the current frame, the stopping instant (or, for the crossing scene, the
-instant the kerb is reached) marked. :func:`write_scenes_still` writes one frame of it as
-a PNG: the stopping scene 1 s before its stopping instant, with the full curves.
+instant the kerb is reached) marked, over :data:`SPAN_S` around it.
+:func:`write_scenes_still` writes one frame of it as a PNG: the stopping scene 1 s before
+its stopping instant, with the full curves.
 
 The probabilities are the run's outer-test predictions (each scene predicted by models
 that never saw it); the frames are re-rendered from the scene's seed (the simulator is
@@ -28,9 +29,11 @@ from pystanfldcrf.simulator import CAMERA_NAMES, SimulationConfig, simulate_scen
 from .scenes import SceneRecord, cut_scene
 
 #: every this many frames of the 15 fps scenes becomes a frame of the animation
-FRAME_STEP = 2
+FRAME_STEP = 3
 #: seconds before the stopping instant of the still
 STILL_BEFORE_S = 1.0
+#: the animated span (s from the event): the last seconds of the approach and the stop
+SPAN_S = (-4.0, 1.5)
 
 
 def _p_stop(run, sid: str) -> np.ndarray:
@@ -66,7 +69,7 @@ class _Scenes:
                               rec.first_frame)
             self.rows.append({"rec": rec, "scene": scene,
                               "p": [_p_stop(runs[s], rec.sid) for s in systems]})
-        self.n = max(r["rec"].n_frames for r in self.rows)
+        self.offsets = range(int(round(SPAN_S[0] * fps)), int(round(SPAN_S[1] * fps)) + 1)
         self.fig, axes = plt.subplots(2, 3, figsize=(11.5, 4.6),
                                       gridspec_kw={"width_ratios": [1, 1, 1.15]},
                                       layout="constrained")
@@ -90,7 +93,7 @@ class _Scenes:
             ax.text(0.03, 0.93, "stopping instant" if rec.kind == "stopping" else
                     "kerb reached", transform=ax.get_yaxis_transform(), fontsize=7,
                     va="top")
-            ax.set_xlim(t[0], t[-1])
+            ax.set_xlim(*SPAN_S)
             ax.set_ylim(-0.02, 1.02)
             ax.set_ylabel("P(stop), online", fontsize=8)
             ax.set_xlabel("seconds from the event", fontsize=8)
@@ -101,10 +104,11 @@ class _Scenes:
             self.titles.append(ax.set_title("", fontsize=8))
             self.lines.append((lines, t))
 
-    def draw(self, k: int, full: bool = False) -> None:
+    def draw(self, offset: int, full: bool = False) -> None:
+        """Draw the frame ``offset`` frames from each scene's event."""
         for r, ims, (lines, t), cursor, title in zip(
                 self.rows, self.images, self.lines, self.cursors, self.titles, strict=True):
-            kk = min(k, r["rec"].n_frames - 1)
+            kk = int(np.clip(r["rec"].event_frame + offset, 0, r["rec"].n_frames - 1))
             for c, im in enumerate(ims):
                 im.set_data(_panel(r["scene"].views[c], kk))
             upto = len(t) if full else kk + 1
@@ -124,10 +128,10 @@ def write_scenes_animation(path, records: list[SceneRecord], runs: dict,
     path = Path(path)
     s = _Scenes(records, runs, systems, sim, fps)
     writer = PillowWriter(fps=fps / FRAME_STEP)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with writer.saving(s.fig, str(tmp), dpi=72):
-        for k in range(0, s.n, FRAME_STEP):
-            s.draw(k)
+    tmp = path.with_name(f".tmp-{path.name}")  # (Pillow picks the format by the suffix)
+    with writer.saving(s.fig, str(tmp), dpi=60):
+        for offset in s.offsets[::FRAME_STEP]:
+            s.draw(offset)
             writer.grab_frame()
     plt.close(s.fig)
     tmp.replace(path)
@@ -140,12 +144,11 @@ def write_scenes_still(path, records: list[SceneRecord], runs: dict,
     """One frame of the animation (the stopping scene 1 s before its stopping instant)
     with the whole curves, as a PNG."""
     s = _Scenes(records, runs, systems, sim, fps)
-    stop = s.rows[0]["rec"]
-    s.draw(max(0, stop.event_frame - int(round(STILL_BEFORE_S * fps))), full=True)
+    s.draw(-int(round(STILL_BEFORE_S * fps)), full=True)
     buf = io.BytesIO()
     s.fig.savefig(buf, format="png", dpi=90)
     plt.close(s.fig)
     return atomic.write_bytes(path, buf.getvalue())
 
 
-__all__ = ["FRAME_STEP", "write_scenes_animation", "write_scenes_still"]
+__all__ = ["FRAME_STEP", "SPAN_S", "write_scenes_animation", "write_scenes_still"]
