@@ -141,7 +141,8 @@ def at_a_glance(p: dict) -> list[str]:
         out.append("On these simulated scenes " + "; ".join(goal) + ".")
     out.append("")
     if demo:
-        out.append(f"The demo runs every system with one fixed setting (the chosen design's, "
+        out.append(f"The demo runs every system with one fixed setting (the design chosen in "
+                   f"[the study](../simulated/{STUDY_LINK}) and its setting, "
                    f"{pr['grids']['fldcrf'][0]['n_layers']}/"
                    f"{pr['grids']['fldcrf'][0]['n_states']}) in {pr['n_outer']}-fold CV, "
                    "nothing selected; `pystanfldcrf demo --full` "
@@ -261,6 +262,14 @@ def _beyond_lines() -> list[str]:
         "`pystanfldcrf.experiments.ntu_sim.studies.diagnostics`): the paper's nearest "
         "vehicle is one moving towards the pedestrian in only about half of the frames "
         "before the event.",
+        "- Beyond the paper, the round of FLDCRF variants (pre-registered, chosen by the "
+        f"inner-validation mt: [{STUDY_LINK}]({STUDY_LINK})): `krb` the pedestrian's distance, "
+        "speed and time to the kerb (calibrated camera + road mask), `mrg` perceived margins "
+        "(each side's approaching vehicles' time to arrival minus the pedestrian's time to "
+        "reach and clear their lane), `int` one-hot cells of (margin bin x time-to-kerb bin), "
+        "FLDCRF-BAL the same fits decided with balanced class priors, FLDCRF-PL per-layer "
+        "inputs (layer 1 the pedestrian, layer 2 the traffic); formulas in "
+        "[docs/simulated-features.md](../../docs/simulated-features.md).",
     ]
 
 
