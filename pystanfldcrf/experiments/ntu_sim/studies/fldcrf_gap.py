@@ -401,6 +401,7 @@ def run_round(records: list[SceneRecord], jobs: int, log) -> dict:
 
     from ..analysis import selection_summary
     from ..experiment import run_system
+    from ..report import _setting_text
 
     cfg = ExperimentConfig.full(0, jobs)
     out = {}
@@ -413,8 +414,10 @@ def run_round(records: list[SceneRecord], jobs: int, log) -> dict:
         table = aligned_table(run.scored)
         lead = stopping_lead_times(table)
         c = curves(table, ("stopping",)).get("stopping")
-        out[name] = {"inner_mt": sel["mean_best_inner_mt"],
-                     "selected": "; ".join(f"{k} x{v}" for k, v in sel["counts"].items()),
+        out[name] = {"inner_mt": sel["mean_best_inner_mt"], "model": model,
+                     "feature_set": fs, "selected_counts": sel["counts"],
+                     "selected": "; ".join(f"{_setting_text(k)} x{v}"
+                                           for k, v in sel["counts"].items()),
                      "outer_lead_s": float(lead.fillna(NEVER_PREDICTED_S).mean()),
                      "outer_acc70_from_s": lead_time(c, 70.0) if c else None,
                      "outer_stopping_2_0": run.entry["windows"]["stopping"]["2-0"],
