@@ -47,6 +47,11 @@ def lead_comparisons(names: list[str]) -> list[tuple[str, str]]:
         if n.startswith("FLDCRF") and n != base and (base, n) not in pairs and base in names \
                 and n not in ("FLDCRF-mtn",):
             pairs.append((base, n))
+    kerb_only = "FLDCRF-mtn+spa+krb"
+    if kerb_only in names:  # the vehicles' part of a kerb variant's gain
+        pairs += [(kerb_only, n) for n in names if n.startswith("FLDCRF") and "+krb" in n
+                  and n != kerb_only
+                  and (kerb_only, n) not in pairs]
     for n in names:
         if n.startswith("LSTM-") and n != "LSTM-mtn+spa+veh":
             twin = "FLDCRF-" + n[len("LSTM-"):]

@@ -68,10 +68,13 @@ ROUND_SYSTEMS: tuple[tuple[str, str], ...] = (
 #: setting its inner folds selected most often in the full protocol
 CHOSEN_SYSTEM: tuple[str, str] = ("fldcrf", "mtn+spa+vta+krb+mrg+int")
 CHOSEN_SETTING: dict = {"n_layers": 1, "n_states": 5}
-#: the NTU systems in report order: the paper's, the round's, the LSTM on the paper's and
-#: on the chosen inputs
+#: the pedestrian-only counterpart of the kerb variants (no vehicle input: it splits their
+#: gain over FLDCRF-mtn+spa into the kerb's and the vehicles'; reported, not a candidate)
+KERB_ONLY_SYSTEM: tuple[str, str] = ("fldcrf", "mtn+spa+krb")
+#: the NTU systems in report order: the paper's, the round's, the kerb-only counterpart,
+#: the LSTM on the paper's and on the chosen inputs
 NTU_SYSTEMS: tuple[tuple[str, str], ...] = (
-    PAPER_FLDCRF_SYSTEMS + ROUND_SYSTEMS
+    PAPER_FLDCRF_SYSTEMS + ROUND_SYSTEMS + (KERB_ONLY_SYSTEM,)
     + (("lstm", "mtn+spa+veh"), ("lstm", CHOSEN_SYSTEM[1])))
 #: the demo's systems: the paper's three FLDCRFs and the chosen design, one fixed setting
 DEMO_SYSTEMS: tuple[tuple[str, str], ...] = PAPER_FLDCRF_SYSTEMS + (CHOSEN_SYSTEM,)
@@ -361,7 +364,8 @@ def simulation_parameters(sim: SimulationConfig) -> dict:
 
 
 __all__ = ["CHOSEN_SETTING", "CHOSEN_SYSTEM", "DEMO_SETTING", "DEMO_SYSTEMS", "ExperimentConfig",
-           "FLDCRF_VARIANTS", "GROUPS", "NTU_MT_WINDOW", "NTU_SYSTEMS", "PAPER_FLDCRF_SYSTEMS",
+           "FLDCRF_VARIANTS", "GROUPS", "KERB_ONLY_SYSTEM", "NTU_MT_WINDOW", "NTU_SYSTEMS",
+           "PAPER_FLDCRF_SYSTEMS",
            "PerLayerFLDCRFFamily", "PriorCorrectedFamily", "ROUND_SYSTEMS",
            "SIM_TRANSITION_SIGMA2", "SystemRun", "compile_fldcrf", "data_hash",
            "family_of", "fldcrf_sigma2", "ntu_cv_data", "run_order", "run_system",
