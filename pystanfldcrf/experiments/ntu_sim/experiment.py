@@ -66,8 +66,8 @@ ROUND_SYSTEMS: tuple[tuple[str, str], ...] = (
     ("fldcrf-bal", "mtn+spa+vta+krb+mrg+int"), ("fldcrf-pl", "mtn+spa+vta+krb+mrg+int"))
 #: the round's chosen design (by its rule) and, for the demo, its fixed setting: the
 #: setting its inner folds selected most often in the full protocol
-CHOSEN_SYSTEM: tuple[str, str] = ("fldcrf", "mtn+spa+vta+krb+mrg+int")
-CHOSEN_SETTING: dict = {"n_layers": 1, "n_states": 5}
+CHOSEN_SYSTEM: tuple[str, str] = ("fldcrf-bal", "mtn+spa+vta+krb+mrg+int")
+CHOSEN_SETTING: dict = {"n_layers": 2, "n_states": 1}
 #: the pedestrian-only counterpart of the kerb variants (no vehicle input: it splits their
 #: gain over FLDCRF-mtn+spa into the kerb's and the vehicles'; reported, not a candidate)
 KERB_ONLY_SYSTEM: tuple[str, str] = ("fldcrf", "mtn+spa+krb")

@@ -364,8 +364,12 @@ def round_md(r: dict) -> list[str]:
                    f"{_f(v['outer_lead_s'])} | {_f(v['outer_acc70_from_s'])} | "
                    f"{v['outer_stopping_2_0']:.1f} / {v['outer_crossing_2_0']:.1f} |")
     out += ["", f"**Chosen by the rule:** {r['chosen']} (highest mean best inner mt). The "
-            "outer-test columns were computed in the same run and did not enter the choice.",
-            ""]
+            "outer-test columns were computed in the same run and did not enter the choice. "
+            "Added after the plan, reported only (not a candidate): FLDCRF-mtn+spa+krb, the "
+            "kerb variants without any vehicle input, so that the full protocol's report can "
+            "split their gain over FLDCRF-mtn+spa into the kerb's part and the vehicles'. The "
+            "full-protocol rows of every system beside the LSTM's and the paper's: "
+            "[reports/simulated](../README.md).", ""]
     return out
 
 
