@@ -125,9 +125,16 @@ def at_a_glance(p: dict) -> list[str]:
         acc = a["systems"][chosen][f"accuracy_{lvl}_from_s_all"]
         met_gain = bool(c and c["mean_s"] is not None and c["mean_s"] >= GOAL_GAIN_S
                         and c["ci95_s"][0] > 0)
-        goal = [f"the chosen {chosen}'s vehicle-context gain over {base} is {gain(chosen)} s "
+        kerb = comps.get(f"FLDCRF-mtn+spa+krb vs {base}")
+        veh = comps.get(f"{chosen} vs FLDCRF-mtn+spa+krb")
+        split = (f"; of it, the pedestrian's kerb features alone (FLDCRF-mtn+spa+krb) "
+                 f"{kerb['mean_s']:+.2f} {_ci(kerb)} s and the vehicle inputs on top of them "
+                 f"{veh['mean_s']:+.2f} {_ci(veh)} s"
+                 if kerb and veh and kerb["mean_s"] is not None and veh["mean_s"] is not None
+                 else "")
+        goal = [f"the chosen {chosen}'s gain over {base} is {gain(chosen)} s "
                 f"({'meets' if met_gain else 'misses'} the goal of >= {GOAL_GAIN_S} s with "
-                "the CI above 0)",
+                f"the CI above 0{split})",
                 f"its {lvl} % stopping accuracy holds from {fmt(acc, 2)} s before the stop "
                 f"({'meets' if acc is not None and acc >= GOAL_ACC70_S else 'misses'} the "
                 f"goal of >= {GOAL_ACC70_S} s; the paper: about 0.9 s)"]
