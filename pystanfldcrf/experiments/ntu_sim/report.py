@@ -146,6 +146,12 @@ def at_a_glance(p: dict) -> list[str]:
                            if d and d["mean_s"] is not None else "")
                         + f" ({'meets' if l_c >= l_l else 'misses'} the goal FLDCRF >= LSTM)")
         out.append("On these simulated scenes " + "; ".join(goal) + ".")
+        twin = chosen.replace("FLDCRF-BAL-", "FLDCRF-", 1)
+        if twin != chosen and twin in p["systems"]:
+            cc, ct = (p["systems"][n]["windows"]["crossing"]["2-0"] for n in (chosen, twin))
+            out += ["", f"The chosen design decides with balanced class priors (the same fits "
+                    f"as {twin}): it buys its earlier stops with crossing accuracy, 2-0 s "
+                    f"{fmt(cc)} % against {fmt(ct)} % of {twin}."]
     out.append("")
     if demo:
         out.append(f"The demo runs every system with one fixed setting (the design chosen in "
