@@ -17,6 +17,7 @@ nav:
       - The model's definitions: fldcrf-model.md
       - Command line and reports: reports.md
       - The simulated NTU experiment: simulated.md
+      - "Simulated set: features beyond the paper": simulated-features.md
       - The JAAD protocol: jaad.md
       - The WACV 2021 crossing benchmark: benchmark.md
       - The paper's published figures: paper-results.md
