@@ -310,10 +310,13 @@ def test_quick_full_protocol_selects_by_mt_and_resumes(tmp_path, capsys):
     args = ["demo", "--full", "--quick", "--models", "fldcrf", "--out", str(out), "--jobs", "1"]
     assert main(args) == 0
     first = json.loads((out / "results.json").read_text())
-    for entry in first["systems"].values():
-        # nested: 2 outer folds x (2 inner folds x 2 settings + 1 refit)
-        assert entry["n_fits"] == 10
-        assert all(len(f["inner_mt"]) == 2 for f in entry["folds"])
+    for name, entry in first["systems"].items():
+        # nested: 2 outer folds x (2 inner folds x the grid's settings + 1 refit); the
+        # per-layer variant's grid is its two-layer settings only
+        k = 1 if name.startswith("FLDCRF-PL-") else 2
+        assert len(entry["grid"]) == k
+        assert entry["n_fits"] == 2 * (2 * k + 1)
+        assert all(len(f["inner_mt"]) == k for f in entry["folds"])
     capsys.readouterr()
     assert main(args + ["--resume"]) == 0
     printed = capsys.readouterr().out
