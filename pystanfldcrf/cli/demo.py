@@ -39,7 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "2/1..2/3 by mt, the paper's FLDCRF systems, the round's variants "
                         "and two LSTMs (about an hour; the fit cache makes reruns quick)")
     p.add_argument("--models", default=None,
-                   help="with --full: comma-separated model families (default fldcrf,lstm)")
+                   help="with --full: comma-separated model families (fldcrf, lstm) or "
+                        "system names (e.g. LSTM-mtn+spa+veh); default every system")
     p.add_argument("--resume", action="store_true",
                    help="reuse systems already run into OUT/systems/ with the same data and "
                         "protocol")
@@ -99,8 +100,11 @@ def run(args) -> int:
         if not args.full:
             print("error: --models needs --full", file=sys.stderr)
             return 2
+        from ..evaluation import system_name
+
         models = [m.strip() for m in args.models.split(",") if m.strip()]
-        cfg.systems = tuple(s for s in NTU_SYSTEMS if s[0].split("-")[0] in models)
+        cfg.systems = tuple(s for s in NTU_SYSTEMS if s[0].split("-")[0] in models
+                            or system_name(*s) in models)
         if not cfg.systems:
             print(f"error: --models {args.models!r} names none of fldcrf, lstm",
                   file=sys.stderr)

@@ -145,6 +145,12 @@ def at_a_glance(p: dict) -> list[str]:
                         + (f" (paired difference {d['mean_s']:+.2f} s, CI {_ci(d)})"
                            if d and d["mean_s"] is not None else "")
                         + f" ({'meets' if l_c >= l_l else 'misses'} the goal FLDCRF >= LSTM)")
+        if not demo and lstm_same not in p["systems"]:
+            goal.insert(0, f"{lstm_same} (the LSTM on the chosen inputs) is not in this run, "
+                        "so the goal FLDCRF >= LSTM on the same inputs is not measured here "
+                        f"(its mean stopping lead {fmt(l_c, 2)} s against "
+                        f"{fmt(_lead(a, h.get('lstm')), 2)} s of {h.get('lstm')}, the LSTM on "
+                        "the paper's inputs)")
         out.append("On these simulated scenes " + "; ".join(goal) + ".")
         twin = chosen.replace("FLDCRF-BAL-", "FLDCRF-", 1)
         if twin != chosen and twin in p["systems"]:
