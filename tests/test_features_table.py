@@ -33,8 +33,15 @@ def ped_boxes(z=14.0):
 
 def test_motion_only_needs_just_boxes(caplog):
     boxes = ped_boxes()
-    with caplog.at_level(logging.WARNING):
-        table = track_features(boxes)
+    # the handler on the module's own logger: another test in the same worker (the suite
+    # runs in parallel, files in any order) may have stopped "pystanfldcrf" propagating
+    module_logger = logging.getLogger(track_features.__module__)
+    module_logger.addHandler(caplog.handler)
+    try:
+        with caplog.at_level(logging.WARNING, logger=track_features.__module__):
+            table = track_features(boxes)
+    finally:
+        module_logger.removeHandler(caplog.handler)
     assert "assuming a 1920x1080" in caplog.text
     assert list(table.columns[:6]) == ["frame", "observed", "x1", "y1", "x2", "y2"]
     assert feature_columns("mtn", table.columns) == MOTION_COLUMNS
