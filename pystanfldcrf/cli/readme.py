@@ -25,6 +25,10 @@ END = "<!-- results-at-a-glance:end -->"
 PAPER_JAAD_INNER_MT = 1.3640
 PAPER_NTU_MT = {"FLDCRF": 1.4374, "LSTM": 1.3508}
 SIM_KEY = "FLDCRF-mtn+spa+veh vs FLDCRF-mtn+spa"
+# the design chosen by the round of reports/simulated/studies/fldcrf_gap.md, and the LSTM
+# on its inputs
+SIM_CHOSEN = "FLDCRF-BAL-mtn+spa+vta+krb+mrg+int"
+SIM_CHOSEN_LSTM = "LSTM-mtn+spa+vta+krb+mrg+int"
 
 
 def _load(root: Path, rel: str) -> dict | None:
@@ -94,6 +98,15 @@ def sim_rows(doc: dict | None) -> list[tuple[str, str, str, str]]:
         v = systems.get(name, {}).get("accuracy_70_from_s_positive_context")
         return "-" if v is None else f"{v:.2f} s before"
 
+    def lead_all(name: str) -> str:
+        v = systems.get(name, {}).get("accuracy_70_from_s_all")
+        return "-" if v is None else f"{v:.2f} s before"
+
+    chosen = a.get("comparisons_stopping_lead", {}).get(f"{SIM_CHOSEN} vs FLDCRF-mtn+spa")
+    chosen_gain = "-" if not chosen or "ci95_s" not in chosen else (
+        f"{chosen['mean_s']:+.2f} s (95 % CI {chosen['ci95_s'][0]:+.2f} .. "
+        f"{chosen['ci95_s'][1]:+.2f})")
+
     def mt(name: str) -> str:
         return _num(systems.get(name, {}).get("selection", {}).get("mean_best_inner_mt"), 4)
 
@@ -107,6 +120,11 @@ def sim_rows(doc: dict | None) -> list[tuple[str, str, str, str]]:
         ("Simulated NTU, mean validation mt, FLDCRF vs LSTM (msv)",
          f"{PAPER_NTU_MT['FLDCRF']:.4f} vs {PAPER_NTU_MT['LSTM']:.4f}",
          f"{mt('FLDCRF-mtn+spa+veh')} vs {mt('LSTM-mtn+spa+veh')}", link),
+        ("Simulated NTU, beyond the paper: chosen design's stopping lead over FLDCRF-ms",
+         "about +0.5 s (msv)", chosen_gain, link),
+        ("Simulated NTU, beyond the paper: 70 % stopping accuracy from, chosen FLDCRF vs "
+         "LSTM on the same inputs", "about 0.9 s before (FLDCRF-msv)",
+         f"{lead_all(SIM_CHOSEN)} vs {lead_all(SIM_CHOSEN_LSTM)}", link),
     ]
 
 
