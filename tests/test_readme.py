@@ -92,7 +92,7 @@ def test_notes_carry_no_history_labels():
     assert not [lab for lab in labels if lab in text]
 
 
-@pytest.mark.parametrize("report", ["jaad", "benchmark"])  # simulated, demo: issue 30
+@pytest.mark.parametrize("report", ["jaad", "benchmark", "simulated", "demo"])
 def test_every_report_opens_with_at_a_glance(report):
     lines = (ROOT / "reports" / report / "README.md").read_text().splitlines()
     headings = [i for i, line in enumerate(lines) if line.startswith("## ")]
@@ -103,3 +103,10 @@ def test_every_report_opens_with_at_a_glance(report):
     assert len(glance) <= 40, f"reports/{report}: At a glance has {len(glance)} lines"
     assert any(line.startswith("![") for line in glance), "At a glance shows no figure"
     assert any(line.startswith("|") for line in glance), "At a glance has no table"
+
+
+def test_no_report_cites_the_paper_outside_the_repository():
+    # the paper's figures live in docs/paper-results.md; a clone must be able to check them
+    pages = [ROOT / "README.md", *(ROOT / "docs").rglob("*.md"), *(ROOT / "reports").rglob("*.md")]
+    bad = [str(p.relative_to(ROOT)) for p in pages if "shared/docs" in p.read_text()]
+    assert not bad, f"pages citing ../shared/docs instead of docs/paper-results.md: {bad}"
