@@ -228,14 +228,14 @@ def _demo_command(out: Path) -> list[str]:
 @pytest.mark.slow
 @pytest.mark.compiler
 def test_killed_demo_resumes_to_the_uninterrupted_results(tmp_path, record_property):
-    """`demo --quick` (3 systems, 2 fits each) killed during the second system's fits."""
+    """`demo --quick` (4 systems, 2 fits each) killed during the second system's fits."""
     record_property("target", "cli demo --quick")
     ref = subprocess.run(_demo_command(tmp_path / "reference"), capture_output=True,
                          text=True, env=_env())
     assert ref.returncode == 0, ref.stderr
     ref_doc = json.loads((tmp_path / "reference" / "results.json").read_text())
     names = re.findall(r"^(\S+): stopping .*\[", ref.stdout, re.MULTILINE)  # run order
-    assert sorted(names) == sorted(ref_doc["systems"]) and len(names) == 3, ref.stdout
+    assert sorted(names) == sorted(ref_doc["systems"]) and len(names) == 4, ref.stdout
     point = f"fit:{int(np.random.default_rng(5).integers(3, 5))}"   # in the second system
     record_property("kill_point", f"demo: {point}")
     out = tmp_path / "killed"
