@@ -26,6 +26,7 @@ from pystanfldcrf.evaluation import NOT_CROSSING
 from pystanfldcrf.evaluation.plots import plt
 from pystanfldcrf.simulator import CAMERA_NAMES, SimulationConfig, simulate_scene
 
+from .figures import boxed_frame
 from .scenes import SceneRecord, cut_scene
 
 #: every this many frames of the 15 fps scenes becomes a frame of the animation
@@ -46,13 +47,7 @@ def _p_stop(run, sid: str) -> np.ndarray:
 def _panel(view, k: int) -> np.ndarray:
     import cv2
 
-    img = cv2.cvtColor(view.frames[k], cv2.COLOR_GRAY2RGB)
-    for b in view.vehicles_at(k):
-        cv2.rectangle(img, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), (230, 30, 30), 1)
-    if view.ped_observed[k]:
-        b = view.ped_boxes[k]
-        cv2.rectangle(img, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), (0, 200, 0), 1)
-    return img
+    return boxed_frame(view, k, cv2.COLOR_GRAY2RGB, vehicle_colour=(230, 30, 30))
 
 
 class _Scenes:

@@ -165,6 +165,21 @@ def plot_camera_plan(sim: SimulationConfig, path) -> Path:
     return _save(fig, path)
 
 
+def boxed_frame(view, k: int, conversion: int, vehicle_colour: tuple[int, int, int]
+                ) -> np.ndarray:
+    """Frame k of a camera view in colour (conversion: an OpenCV GRAY2RGB/BGR
+    code), its vehicle boxes in vehicle_colour and the observed pedestrian's box green."""
+    import cv2
+
+    img = cv2.cvtColor(view.frames[k], conversion)
+    for b in view.vehicles_at(k):
+        cv2.rectangle(img, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), vehicle_colour, 1)
+    if view.ped_observed[k]:
+        b = view.ped_boxes[k]
+        cv2.rectangle(img, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), (0, 200, 0), 1)
+    return img
+
+
 def write_camera_views(path, records: list[SceneRecord], sim: SimulationConfig | None
                        ) -> Path:
     """One frame of each camera side by side: the first stopping scene at the pedestrian's
@@ -177,12 +192,7 @@ def write_camera_views(path, records: list[SceneRecord], sim: SimulationConfig |
         scene.event_frame
     panels = []
     for i, view in enumerate(scene.views):
-        img = cv2.cvtColor(view.frames[k], cv2.COLOR_GRAY2BGR)
-        for b in view.vehicles_at(k):
-            cv2.rectangle(img, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), (0, 0, 255), 1)
-        if view.ped_observed[k]:
-            b = view.ped_boxes[k]
-            cv2.rectangle(img, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), (0, 200, 0), 1)
+        img = boxed_frame(view, k, cv2.COLOR_GRAY2BGR, vehicle_colour=(0, 0, 255))
         name = CAMERA_NAMES[i] if i < len(CAMERA_NAMES) else str(i)
         cv2.putText(img, f"camera {name}", (5, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (255, 255, 0), 1)
